@@ -1,0 +1,53 @@
+"""Evaluation of a skill policy on held-out episode seeds (never used by training)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxhrl import envs
+from jaxhrl.networks import ResetLSTM
+from jaxhrl.rollout import trim
+from jaxhrl.vecenv import VecEnv
+
+
+def evaluate(act, params, env_id: str, episodes: int, memory: int, view_size: int = 11,
+             greedy: bool = True, key=None, max_parallel: int = 64) -> dict:
+    """Run episodes with seeds ``eval_seed(0 .. episodes-1)``; every run sees the same levels.
+
+    Env k plays episodes k, k + E, k + 2E, ... (E parallel envs), so the result does not depend on
+    which env finishes first. Returns success_rate, return_mean, length_mean.
+    """
+    width = min(episodes, max_parallel)
+    vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), view_size)
+    obs = vec.reset()
+    carry = ResetLSTM.initial_carry(width, memory)
+    reset = np.ones(width, bool)
+    key = jax.random.key(0) if key is None else key
+    greedy = jnp.asarray(greedy)
+    returns, lengths, successes = {}, {}, {}
+    running_return = np.zeros(width)
+    running_length = np.zeros(width, np.int64)
+    while len(returns) < episodes:
+        episode_ids = (vec.episodes - 1) * width + np.arange(width)  # episode each env is playing
+        tokens, mask = trim(obs.tokens, obs.mask)
+        action, _, _, carry, key = act(params, carry, obs.image, tokens, mask, reset, key, greedy)
+        step = vec.step(np.asarray(action))
+        running_return += step.reward
+        running_length += 1
+        ended = step.terminated | step.truncated
+        for i in np.flatnonzero(ended):
+            ep = int(episode_ids[i])
+            if ep < episodes:
+                returns[ep] = float(running_return[i])
+                lengths[ep] = int(running_length[i])
+                successes[ep] = envs.success(step.reward[i], step.terminated[i])
+        running_return[ended] = 0.0
+        running_length[ended] = 0
+        obs, reset = step.obs, ended
+    return {
+        "success_rate": float(np.mean(list(successes.values()))),
+        "return_mean": float(np.mean(list(returns.values()))),
+        "length_mean": float(np.mean(list(lengths.values()))),
+    }

@@ -1,0 +1,155 @@
+"""The BabyAI "basic" actor-critic as pure Flax (Linen) modules.
+
+Two formulation choices come from measurements on this 2-core CPU
+(``../shared/reference/measurements.md``):
+
+* 2x2 convolutions are written as "four shifted slices, concatenated, then Dense" (`Conv2x2`).
+  XLA:CPU convolutions inside ``lax.scan`` (our PPO epochs/minibatches) are 5-35x slower than
+  outside it; the patch form is numerically the same conv and fast in and out of loops.
+* The goal GRU runs once per *distinct* mission (a table gathered by a per-frame index), not per
+  frame: the goal is constant within an episode, and the per-frame GRU dominated a prototype's
+  update. Acting runs it on the step's missions, trimmed to a bucketed length.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxhrl import vocab
+
+NUM_ACTIONS = 7  # left, right, forward, pickup, drop, toggle, done
+NUM_OBJECT_IDS, NUM_COLOR_IDS, NUM_STATE_IDS = 11, 6, 3  # minigrid's id ranges
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    id_embed: int = 8
+    """Embedding width of each of the object, colour and state ids (concatenated: 3x)."""
+    conv: tuple[int, ...] = (16, 32, 64)
+    """Channels of the three 2x2 convs (max-pool 2 after the first), as in BabyAI's basic model."""
+    memory: int = 128
+    """LSTM units. BabyAI used the image size (576 at 11x11); 128 learns GoToObj as well and
+    makes the per-step LSTM ~20x cheaper."""
+    word_embed: int = 32
+    """Word embedding width of the goal encoder."""
+    goal: int = 128
+    """Goal GRU units."""
+    head: int = 64
+    """Hidden units of the actor and critic heads."""
+
+
+class Conv2x2(nn.Module):
+    """VALID 2x2 convolution as shifted slices + Dense (see module docstring for why)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x):  # [B, W, H, C] -> [B, W-1, H-1, features]
+        patches = jnp.concatenate(
+            [x[:, :-1, :-1], x[:, :-1, 1:], x[:, 1:, :-1], x[:, 1:, 1:]], axis=-1
+        )
+        return nn.Dense(self.features)(patches)
+
+
+def max_pool2(x):
+    """2x2 max-pool, stride 2, floor (drops an odd last row/column like PyTorch's MaxPool2d)."""
+    b, w, h, c = x.shape
+    x = x[:, : w // 2 * 2, : h // 2 * 2]
+    return x.reshape(b, w // 2, 2, h // 2, 2, c).max(axis=(2, 4))
+
+
+class ImageEncoder(nn.Module):
+    """uint8 ids [B, V, V, 3] -> features [B, F]; the ids are embedded, not fed as numbers."""
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, image):
+        image = image.astype(jnp.int32)
+        e = self.cfg.id_embed
+        x = jnp.concatenate(
+            [
+                nn.Embed(NUM_OBJECT_IDS, e, name="object")(image[..., 0]),
+                nn.Embed(NUM_COLOR_IDS, e, name="color")(image[..., 1]),
+                nn.Embed(NUM_STATE_IDS, e, name="state")(image[..., 2]),
+            ],
+            axis=-1,
+        )  # [B, V, V, 3e]
+        for i, features in enumerate(self.cfg.conv):
+            x = nn.relu(Conv2x2(features)(x))
+            if i == 0:
+                x = max_pool2(x)
+        return x.reshape(x.shape[0], -1)
+
+
+class GoalEncoder(nn.Module):
+    """Masked GRU over mission tokens [U, L] (+ mask) -> final hidden state [U, goal]."""
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, tokens, mask):
+        words = nn.Embed(vocab.VOCAB_SIZE, self.cfg.word_embed)(tokens)  # [U, L, E]
+        cell = nn.GRUCell(self.cfg.goal)
+        # Padding leaves the state unchanged, so the result does not depend on padded length.
+        scan = nn.scan(
+            _masked_step, variable_broadcast="params", split_rngs={"params": False},
+            in_axes=1, out_axes=1,
+        )
+        h0 = jnp.zeros((tokens.shape[0], self.cfg.goal))
+        h, _ = scan(cell, h0, (words, mask))
+        return h
+
+
+def _masked_step(cell, h, xs):
+    x, m = xs
+    new_h, _ = cell(h, x)
+    return jnp.where(m[:, None], new_h, h), None
+
+
+class ResetLSTM(nn.Module):
+    """LSTM over time [T, B, D] whose carry is zeroed where ``reset`` [T, B] starts an episode."""
+
+    features: int
+
+    @functools.partial(
+        nn.scan, variable_broadcast="params", split_rngs={"params": False}, in_axes=0, out_axes=0
+    )
+    @nn.compact
+    def __call__(self, carry, xs):
+        x, reset = xs
+        carry = jax.tree.map(lambda c: jnp.where(reset[:, None], 0.0, c), carry)
+        carry, h = nn.OptimizedLSTMCell(self.features)(carry, x)
+        return carry, h
+
+    @staticmethod
+    def initial_carry(batch: int, features: int):
+        zeros = jnp.zeros((batch, features))
+        return zeros, zeros
+
+
+class ActorCritic(nn.Module):
+    """The skill network. `__call__` unrolls [T, B] frames from ``carry``.
+
+    Inputs: image [T, B, V, V, 3] uint8, goal table tokens/mask [U, L], goal_index [T, B] into
+    that table, reset [T, B] bool. Returns (carry, logits [T, B, 7], value [T, B]).
+    """
+
+    cfg: NetworkConfig = NetworkConfig()
+
+    @nn.compact
+    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset):
+        t, b = image.shape[:2]
+        features = ImageEncoder(self.cfg)(image.reshape(t * b, *image.shape[2:]))
+        features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
+        carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
+        goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
+        x = jnp.concatenate([memory, goal], axis=-1)
+        logits = nn.Dense(NUM_ACTIONS, name="actor_out")(nn.tanh(nn.Dense(self.cfg.head, name="actor")(x)))
+        value = nn.Dense(1, name="critic_out")(nn.tanh(nn.Dense(self.cfg.head, name="critic")(x)))
+        return carry, logits, value[..., 0]

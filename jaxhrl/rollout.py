@@ -1,0 +1,123 @@
+"""Host rollout loop: one jitted `act` call per step over a `VecEnv`, numpy buffers in between."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxhrl import vocab
+from jaxhrl.agent import Rollout
+from jaxhrl.networks import ResetLSTM
+from jaxhrl.vecenv import VecEnv
+
+
+def trim(tokens: np.ndarray, mask: np.ndarray):
+    """Cut padding down to a bucketed length: the goal GRU then runs ~L_mission steps, not 64."""
+    length = vocab.bucket_length(int(mask.sum(-1).max(initial=1)))
+    return tokens[..., :length], mask[..., :length]
+
+
+@dataclasses.dataclass
+class EpisodeStats:
+    """Episodes finished since the last `pop` (host lists)."""
+
+    returns: list = dataclasses.field(default_factory=list)
+    lengths: list = dataclasses.field(default_factory=list)
+    successes: list = dataclasses.field(default_factory=list)
+
+    def pop(self) -> dict:
+        out = {}
+        if self.returns:
+            out = {
+                "train/return_mean": float(np.mean(self.returns)),
+                "train/length_mean": float(np.mean(self.lengths)),
+                "train/success_rate": float(np.mean(self.successes)),
+                "train/episodes": len(self.returns),
+            }
+        self.returns, self.lengths, self.successes = [], [], []
+        return out
+
+
+class RolloutCollector:
+    """Collects `Rollout`s of ``num_steps`` x ``num_envs``; the live LSTM carry persists across them."""
+
+    def __init__(self, vec: VecEnv, act, value, num_steps: int, recurrence: int, memory: int,
+                 gamma: float, key):
+        self.vec, self.act, self.value = vec, act, value
+        self.num_steps, self.recurrence, self.gamma = num_steps, recurrence, gamma
+        n = vec.num_envs
+        self.obs = vec.reset()
+        self.reset = np.ones(n, bool)
+        self.carry = ResetLSTM.initial_carry(n, memory)
+        self.key = key
+        self.ep_return = np.zeros(n, np.float64)
+        self.ep_length = np.zeros(n, np.int64)
+        self.stats = EpisodeStats()
+        self._greedy = jnp.asarray(False)
+
+    def collect(self, params) -> Rollout:
+        t_max, n = self.num_steps, self.vec.num_envs
+        image = np.zeros((t_max, *self.obs.image.shape), np.uint8)
+        goal_index = np.zeros((t_max, n), np.int32)
+        reset = np.zeros((t_max, n), bool)
+        action = np.zeros((t_max, n), np.int32)
+        log_prob = np.zeros((t_max, n), np.float32)
+        value = np.zeros((t_max, n), np.float32)
+        reward = np.zeros((t_max, n), np.float32)
+        done = np.zeros((t_max, n), np.float32)
+        chunk_carries = []
+        table: dict[str, int] = {}  # mission -> row of the goal table
+        table_rows = []
+
+        for t in range(t_max):
+            if t % self.recurrence == 0:
+                chunk_carries.append(self.carry)
+            obs = self.obs
+            for i, mission in enumerate(self.vec.missions):
+                row = table.get(mission)
+                if row is None:
+                    row = table[mission] = len(table_rows)
+                    table_rows.append((obs.tokens[i], obs.mask[i]))
+                goal_index[t, i] = row
+            tokens, mask = trim(obs.tokens, obs.mask)
+            a, logp, v, carry, self.key = self.act(
+                params, self.carry, obs.image, tokens, mask, self.reset, self.key, self._greedy
+            )
+            a, logp, v = jax.device_get((a, logp, v))
+            step = self.vec.step(a)
+            r = step.reward.copy()
+            bootstrap = step.truncated & ~step.terminated
+            if bootstrap.any():  # time limit: the episode goes on in principle, so bootstrap
+                f_tokens, f_mask = trim(step.final_obs.tokens, step.final_obs.mask)
+                v_final = np.asarray(self.value(params, carry, step.final_obs.image, f_tokens, f_mask,
+                                                np.zeros(n, bool)))
+                r += self.gamma * v_final * bootstrap
+            ended = step.terminated | step.truncated
+            image[t], reset[t], action[t], log_prob[t], value[t] = obs.image, self.reset, a, logp, v
+            reward[t], done[t] = r, ended
+            self._record_episodes(step.reward, step.terminated, ended)
+            self.obs, self.reset, self.carry = step.obs, ended, carry
+
+        tokens, mask = trim(*map(np.stack, zip(*table_rows)))
+        rows = vocab.bucket_length(len(table_rows), minimum=64)  # padded: few distinct shapes
+        goal_tokens = np.zeros((rows, tokens.shape[1]), np.int32)
+        goal_mask = np.zeros((rows, tokens.shape[1]), bool)
+        goal_tokens[: len(tokens)], goal_mask[: len(tokens)] = tokens, mask
+        o_tokens, o_mask = trim(self.obs.tokens, self.obs.mask)
+        last_value = self.value(params, self.carry, self.obs.image, o_tokens, o_mask, self.reset)
+        carry = jax.tree.map(lambda *c: jnp.stack(c), *chunk_carries)
+        return Rollout(image, goal_index, reset, action, log_prob, value, reward, done, carry,
+                       goal_tokens, goal_mask, last_value)
+
+    def _record_episodes(self, reward, terminated, ended):
+        self.ep_return += reward
+        self.ep_length += 1
+        for i in np.flatnonzero(ended):
+            self.stats.returns.append(float(self.ep_return[i]))
+            self.stats.lengths.append(int(self.ep_length[i]))
+            self.stats.successes.append(bool(terminated[i] and reward[i] > 0))
+        self.ep_return[ended] = 0.0
+        self.ep_length[ended] = 0

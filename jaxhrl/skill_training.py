@@ -1,0 +1,154 @@
+"""Training one skill with recurrent PPO (or A2C) on one fixed level: the loop behind train/skills.py."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from typing import Literal
+
+import jax
+import numpy as np
+import tqdm
+
+from jaxhrl import agent, envs, learners
+from jaxhrl.checkpoint import Checkpointer
+from jaxhrl.evaluation import evaluate
+from jaxhrl.metrics import MetricsWriter
+from jaxhrl.networks import ActorCritic, NetworkConfig
+from jaxhrl.rollout import RolloutCollector
+from jaxhrl.vecenv import VecEnv
+
+SKILLS = ("goto", "open", "pickup", "unlock")
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillTrainConfig:
+    skill: Literal["goto", "open", "pickup", "unlock"]
+    """Which skill this run trains (names the checkpoint; the planner looks skills up by it)."""
+    run_dir: pathlib.Path
+    """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json."""
+    env: str | None = None
+    """Gymnasium id of the level to train on, e.g. BabyAI-GoToObj-v0."""
+    frames: int = 300_000
+    """Environment frames to train for (with --resume: the new total)."""
+    seed: int = 1
+    """Seeds parameters, action sampling and every training episode's level."""
+    algo: Literal["ppo", "a2c"] = "ppo"
+    """Learner: recurrent PPO (Adam) or A2C (RMSprop)."""
+    view: int = 11
+    """Side of the egocentric partial view (odd)."""
+    log_interval: int = 25_600
+    """Frames between log lines; each line comes with an evaluation and a checkpoint."""
+    eval_episodes: int = 100
+    """Held-out evaluation episodes per log interval."""
+    eval_greedy: bool = True
+    """Evaluate the argmax policy (else sample actions)."""
+    resume: bool = False
+    """Continue from the latest checkpoint in run_dir (its saved config wins, except frames)."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
+    ppo: learners.PPOConfig = learners.PPOConfig()
+    a2c: learners.A2CConfig = learners.A2CConfig()
+    net: NetworkConfig = NetworkConfig()
+
+    @property
+    def learner(self):
+        return self.ppo if self.algo == "ppo" else self.a2c
+
+
+def config_to_json(cfg: SkillTrainConfig) -> dict:
+    out = dataclasses.asdict(cfg)
+    out["run_dir"] = str(cfg.run_dir)
+    return out
+
+
+def config_from_json(data: dict) -> SkillTrainConfig:
+    data = dict(data)
+    data["run_dir"] = pathlib.Path(data["run_dir"])
+    data["ppo"] = learners.PPOConfig(**data["ppo"])
+    data["a2c"] = learners.A2CConfig(**data["a2c"])
+    data["net"] = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()})
+    return SkillTrainConfig(**data)
+
+
+def build(cfg: SkillTrainConfig):
+    """Network, jitted functions and a fresh train state for ``cfg``."""
+    network = ActorCritic(cfg.net)
+    if cfg.algo == "ppo":
+        tx, update = learners.make_ppo_optimizer(cfg.ppo), learners.make_ppo_update(cfg.ppo)
+    else:
+        tx, update = learners.make_a2c_optimizer(cfg.a2c), learners.make_a2c_update(cfg.a2c)
+    state = agent.init_train_state(network, tx, cfg.view, jax.random.key(cfg.seed))
+    return network, state, update, agent.make_act(network), agent.make_value(network)
+
+
+def train(cfg: SkillTrainConfig) -> dict:
+    """Train until ``cfg.frames``; returns the last metrics line."""
+    run_dir = pathlib.Path(cfg.run_dir)
+    network, state, update, act, value = build(cfg)
+    learner = cfg.learner
+    checkpointer = Checkpointer(run_dir / "checkpoints")
+    host = {"frames": 0, "updates": 0, "episodes": None}
+    if cfg.resume and checkpointer.latest_step() is not None:
+        state, host = checkpointer.restore(state)
+    (run_dir / "config.json").write_text(json.dumps(config_to_json(cfg), indent=2) + "\n")
+    writer = MetricsWriter(run_dir, resume_frames=host["frames"] if cfg.resume else None)
+
+    vec = VecEnv(cfg.env, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), cfg.view,
+                 episodes=host["episodes"])
+    # A fixed seed fixes the whole run. A resumed run restarts its episodes (from the saved episode
+    # counters) and folds its sampling key from the update count, so it is reproducible but not
+    # bit-identical to an uninterrupted run.
+    root = jax.random.key(cfg.seed + 1)
+    collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
+                                 cfg.net.memory, learner.gamma, jax.random.fold_in(root, host["updates"]))
+    frames_per_update = learner.num_envs * learner.num_steps
+    frames, updates = host["frames"], host["updates"]
+    bar = tqdm.tqdm(total=cfg.frames, initial=frames, unit="frame", disable=not cfg.progress,
+                    dynamic_ncols=True, desc=f"{cfg.skill} {cfg.env}")
+    last = {}
+    t_log, frames_log = time.perf_counter(), frames
+    next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
+    update_metrics = []
+    try:
+        while frames < cfg.frames:
+            rollout = collector.collect(state.params)
+            state, metrics = update(state, rollout, jax.random.fold_in(jax.random.fold_in(root, 1), updates))
+            update_metrics.append(metrics)
+            frames += frames_per_update
+            updates += 1
+            bar.update(frames_per_update)
+            if frames >= next_log or frames >= cfg.frames:
+                fps = (frames - frames_log) / (time.perf_counter() - t_log)
+                last = {"frames": frames, "updates": updates, "fps": round(fps, 1)}
+                last.update(collector.stats.pop())
+                last.update({f"loss/{k}": float(np.mean(v)) for k, v in
+                             jax.tree.map(lambda *x: np.stack(x), *jax.device_get(update_metrics)).items()})
+                ev = evaluate(act, state.params, cfg.env, cfg.eval_episodes, cfg.net.memory, cfg.view,
+                              greedy=cfg.eval_greedy)
+                last.update({f"eval/{k}": v for k, v in ev.items()})
+                checkpointer.save(updates, state, {"frames": frames, "updates": updates,
+                                                   "episodes": vec.episodes.tolist()})
+                writer.write(last)
+                bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.2f}")
+                update_metrics = []
+                next_log += cfg.log_interval
+                t_log, frames_log = time.perf_counter(), frames
+    finally:
+        bar.close()
+        writer.close()
+        checkpointer.close()
+    return last
+
+
+def load_policy(run_dir):
+    """(config, network, params, act) of a run's latest checkpoint, for evaluation."""
+    run_dir = pathlib.Path(run_dir)
+    cfg = config_from_json(json.loads((run_dir / "config.json").read_text()))
+    network, state, _, act, _ = build(cfg)
+    checkpointer = Checkpointer(run_dir / "checkpoints")
+    state, _ = checkpointer.restore(state)
+    checkpointer.close()
+    return cfg, network, state.params, act

@@ -1,0 +1,95 @@
+"""End-to-end runs of train/skills.py and train/eval_skill.py with tiny budgets."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TINY = [
+    "--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--view", "7", "--log-interval", "256",
+    "--eval-episodes", "4", "--no-progress", "--ppo.num-envs", "8", "--ppo.num-steps", "16",
+    "--ppo.recurrence", "8", "--ppo.minibatches", "2", "--ppo.epochs", "1", "--net.memory", "16",
+    "--net.conv", "4", "8", "8", "--net.goal", "16",
+]
+
+
+def run(script, *args):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    return subprocess.run([sys.executable, str(ROOT / "train" / script), *args], capture_output=True,
+                          text=True, env=env, timeout=300)
+
+
+@pytest.mark.slow
+def test_tiny_training_run_writes_metrics_checkpoints_and_resumes(tmp_path):
+    run_dir = tmp_path / "run"
+    out = run("skills.py", *TINY, "--frames", "512", "--run-dir", str(run_dir))
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [ln["frames"] for ln in lines] == [256, 512]
+    for key in ("frames", "fps", "train/return_mean", "eval/success_rate", "eval/return_mean"):
+        assert key in lines[-1], key
+    assert 0.0 <= lines[-1]["eval/success_rate"] <= 1.0
+    assert any((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["2", "4"]
+
+    out = run("skills.py", *TINY, "--frames", "768", "--run-dir", str(run_dir), "--resume")
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [ln["frames"] for ln in lines] == [256, 512, 768]
+    assert lines[-1]["updates"] == 6
+
+    out = run("eval_skill.py", "--run-dir", str(run_dir), "--episodes", "5")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["env"] == "BabyAI-GoToObj-v0" and result["episodes"] == 5
+    assert set(result) >= {"success_rate", "return_mean"}
+
+
+BAD = [
+    (["--skill", "goto", "--env", "BabyAI-NoSuchLevel-v0"], "unknown environment"),
+    (["--skill", "jump", "--env", "BabyAI-GoToObj-v0"], "jump"),
+    (["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--frames", "0"], "frames"),
+    (["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--frames", "-5"], "frames"),
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args, needle):
+    sys.path.insert(0, str(ROOT / "train"))
+    import skills
+
+    run_dir = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        skills.main([*args, "--run-dir", str(run_dir)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not run_dir.exists()
+
+
+def test_unwritable_run_dir_is_rejected(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "train"))
+    import skills
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(SystemExit) as exit_:
+        skills.main(["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--run-dir", str(blocker / "run")])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "not writable" in err
+
+
+def test_existing_run_needs_resume(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "train"))
+    import skills
+
+    (tmp_path / "metrics.jsonl").write_text("")
+    with pytest.raises(SystemExit) as exit_:
+        skills.main(["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--run-dir", str(tmp_path)])
+    assert exit_.value.code == 2 and "--resume" in capsys.readouterr().err
+    assert (tmp_path / "metrics.jsonl").read_text() == ""
