@@ -85,16 +85,17 @@ def success(reward: float, terminated: bool) -> bool:
     return bool(terminated and reward > 0)
 
 
-def full_grid(env) -> np.ndarray:
+def full_grid(env, encoded: np.ndarray | None = None) -> np.ndarray:
     """Full observation, uint8 [W, H, 6], lossless for any grid size and room layout.
 
     Channels 0-2: ``grid.encode()`` of every cell (what the cell holds, so an open door under
     the agent stays visible). Channel 3: 1 + agent direction at the agent cell, 0 elsewhere.
     Channels 4-5: type and colour ids of the carried object at the agent cell (type 0 = nothing).
+    ``encoded``: ``grid.encode()`` if the caller has it already (the fast path's cache).
     """
     env = env.unwrapped
     out = np.zeros((env.width, env.height, FULL_GRID_CHANNELS), np.uint8)
-    out[..., :3] = env.grid.encode()
+    out[..., :3] = env.grid.encode() if encoded is None else encoded
     x, y = env.agent_pos
     out[x, y, 3] = 1 + env.agent_dir
     if env.carrying is not None:

@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxhrl import envs
+from jaxhrl import envs, fast_obs, vocab
 from jaxhrl.envs import SkillObs
 
 
@@ -15,40 +15,55 @@ class StepResult(NamedTuple):
     reward: np.ndarray  # [N] float32
     terminated: np.ndarray  # [N] bool: success/failure, no bootstrap
     truncated: np.ndarray  # [N] bool: time limit, bootstrap from final_obs
-    final_obs: SkillObs  # the last observation of episodes that ended this step (else = obs)
+    final_obs: SkillObs  # where an episode ended: its last observation (elsewhere: = obs)
+
+
+def _no_image_obs(env):
+    """Stands in for ``env.gen_obs`` on the fast path: the image is built in a batch instead."""
+    return {"image": None, "direction": env.agent_dir, "mission": env.mission}
 
 
 class VecEnv:
-    """Steps ``num_envs`` envs of one id; episode seeds come from `seed_fn(env, episode)`.
+    """Steps ``num_envs`` envs of one id; episode seeds come from ``seed_fn(env_index, episode)``.
 
     Unlike gymnasium 1.x's default (``NEXT_STEP``) auto-reset, an env that ends an episode is
     reset inside the same `step`, so every returned observation is one the agent acts on.
+    With ``fast=True`` (default) views come from `fast_obs.GridCache`, bit-identical to minigrid's;
+    an env class it does not know falls back to minigrid's own code (logged once).
     """
 
-    def __init__(self, env_id: str, num_envs: int, seed_fn, view_size: int = 11, episodes=None):
+    def __init__(self, env_id: str, num_envs: int, seed_fn, view_size: int = 11, episodes=None,
+                 fast: bool = True):
         self.envs = [envs.make_env(env_id, view_size) for _ in range(num_envs)]
         self.seed_fn = seed_fn
         # episodes[i] counts the episodes env i has started: with seed_fn it fixes the next level.
         self.episodes = np.zeros(num_envs, np.int64) if episodes is None else np.array(episodes)
         self.missions = [""] * num_envs
-        view = view_size
-        self._image = np.zeros((num_envs, view, view, 3), np.uint8)
-        self._tokens = np.zeros((num_envs, envs.vocab.MAX_MISSION_LEN), np.int32)
-        self._mask = np.zeros((num_envs, envs.vocab.MAX_MISSION_LEN), bool)
+        self.fast = fast and fast_obs.supports(self.envs[0])
+        if fast and not self.fast:
+            fast_obs.warn_fallback(env_id)
+        self.cache = fast_obs.GridCache(self.envs, view_size) if self.fast else None
+        if self.fast:
+            for env in self.envs:  # an instance attribute: minigrid's step/reset call self.gen_obs()
+                env.gen_obs = _no_image_obs.__get__(env)
+        self._image = np.zeros((num_envs, view_size, view_size, 3), np.uint8)
+        self._tokens = np.zeros((num_envs, vocab.MAX_MISSION_LEN), np.int32)
+        self._mask = np.zeros((num_envs, vocab.MAX_MISSION_LEN), bool)
 
     @property
     def num_envs(self) -> int:
         return len(self.envs)
 
-    def _write(self, i: int, obs: dict) -> None:
-        self._image[i] = obs["image"]
-        if obs["mission"] != self.missions[i]:
-            self.missions[i] = obs["mission"]
-            self._tokens[i], self._mask[i] = envs.tokenize_mission(obs["mission"])
+    def _set_mission(self, i: int, mission: str) -> None:
+        if mission != self.missions[i]:
+            self.missions[i] = mission
+            self._tokens[i], self._mask[i] = envs.tokenize_mission(mission)
 
     def _reset_one(self, i: int) -> dict:
         obs = envs.quiet_reset(self.envs[i], self.seed_fn(i, int(self.episodes[i])))
         self.episodes[i] += 1
+        if self.fast:
+            self.cache.reset(i)
         return obs
 
     def _snapshot(self) -> SkillObs:
@@ -56,7 +71,12 @@ class VecEnv:
 
     def reset(self) -> SkillObs:
         for i in range(self.num_envs):
-            self._write(i, self._reset_one(i))
+            obs = self._reset_one(i)
+            self._set_mission(i, obs["mission"])
+            if not self.fast:
+                self._image[i] = obs["image"]
+        if self.fast:
+            self._image[:] = self.cache.views()
         return self._snapshot()
 
     def step(self, actions: np.ndarray) -> StepResult:
@@ -64,15 +84,31 @@ class VecEnv:
         reward = np.zeros(n, np.float32)
         terminated = np.zeros(n, bool)
         truncated = np.zeros(n, bool)
-        final = None
+        last_obs = [None] * n
         for i, env in enumerate(self.envs):
-            obs, r, term, trunc, _ = env.step(int(actions[i]))
-            reward[i], terminated[i], truncated[i] = r, term, trunc
-            if term or trunc:
-                if final is None:  # copy-on-write: most steps end no episode
-                    final = self._snapshot()
-                final.image[i] = obs["image"]  # same mission: the episode's own
-                obs = self._reset_one(i)
-            self._write(i, obs)
+            action = int(actions[i])
+            last_obs[i], reward[i], terminated[i], truncated[i], _ = env.step(action)
+            if self.fast and action in fast_obs.GRID_CHANGING_ACTIONS:
+                self.cache.refresh_front(i)
+        ended = np.flatnonzero(terminated | truncated)
+        if self.fast:
+            self._image[:] = self.cache.views()
+        else:
+            for i in range(n):
+                self._image[i] = last_obs[i]["image"]
+        final = self._snapshot() if len(ended) else None  # the ended episodes' last frames
+        for i in ended:
+            obs = self._reset_one(i)
+            self._set_mission(i, obs["mission"])
+            if not self.fast:
+                self._image[i] = obs["image"]
+        if self.fast and len(ended):
+            self._image[ended] = self.cache.views(ended)
         obs = self._snapshot()
         return StepResult(obs, reward, terminated, truncated, obs if final is None else final)
+
+    def full_grid(self, i: int) -> np.ndarray:
+        """Full observation of env i, as `envs.full_grid` (from the cache on the fast path)."""
+        if not self.fast:
+            return envs.full_grid(self.envs[i])
+        return envs.full_grid(self.envs[i], encoded=self.cache.full_grid(i))
