@@ -1,7 +1,10 @@
 """Throughput: MiniGrid env-only steps/s vs end-to-end PPO training frames/s, from one run.
 
 Example: python benchmarks/throughput.py --env BabyAI-GoToObj-v0 --view 11
-The last line is one JSON object with every figure.
+Measures, interleaved and repeated (medians reported): env-only steps/s with minigrid's observation
+code and with the fast path (random actions, same view, same number of envs), and end-to-end PPO
+training frames/s on minigrid's observations, on the fast path, and on the fast path with the
+update overlapped. The last line is one JSON object with every figure.
 """
 
 from __future__ import annotations
@@ -38,13 +41,13 @@ class Args:
     """Seed of levels, actions and parameters."""
 
 
-def env_only_steps_per_s(args: Args) -> float:
-    """Random actions through the same VecEnv (same observations, auto-reset) the learner uses."""
+def env_only_steps_per_s(args: Args, fast: bool) -> float:
+    """Random actions through the VecEnv the learner uses (same view, envs, auto-reset)."""
     import numpy as np
 
     from jaxhrl.vecenv import VecEnv
 
-    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view)
+    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast)
     vec.reset()
     rng = np.random.default_rng(args.seed)
     steps, start = 0, time.perf_counter()
@@ -54,11 +57,12 @@ def env_only_steps_per_s(args: Args) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def train_frames_per_s(args: Args) -> dict:
-    """Collect + update, exactly the training loop's work minus evaluation and checkpoints."""
+def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
+    """The training loop's collect/update cycle, minus evaluation and checkpoints."""
     import jax
 
     from jaxhrl import learners
+    from jaxhrl.pipeline import training_steps
     from jaxhrl.rollout import RolloutCollector
     from jaxhrl.skill_training import SkillTrainConfig, build
     from jaxhrl.vecenv import VecEnv
@@ -66,24 +70,27 @@ def train_frames_per_s(args: Args) -> dict:
     cfg = SkillTrainConfig(skill="goto", run_dir=pathlib.Path("unused"), env=args.env, view=args.view,
                            seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs))
     _, state, update, act, value = build(cfg)
-    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view)
+    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast)
     collector = RolloutCollector(vec, act, value, cfg.ppo.num_steps, cfg.ppo.recurrence, cfg.net.memory,
                                  cfg.ppo.gamma, jax.random.key(args.seed))
     key = jax.random.key(args.seed + 1)
-    state, _ = update(state, collector.collect(state.params), key)  # warm-up: compiles
-    jax.block_until_ready(state)
-    collect_s = update_s = 0.0
-    for i in range(args.train_updates):
-        t0 = time.perf_counter()
-        rollout = collector.collect(state.params)
-        t1 = time.perf_counter()
-        state, metrics = update(state, rollout, jax.random.fold_in(key, i))
-        jax.block_until_ready(metrics)
-        collect_s += t1 - t0
-        update_s += time.perf_counter() - t1
-    frames = args.train_updates * args.num_envs * cfg.ppo.num_steps
-    return {"train_frames_per_s": frames / (collect_s + update_s), "collect_share": collect_s / (collect_s + update_s),
-            "learner_frames_per_s": frames / update_s}
+    steps = training_steps(state, collector, update, lambda i: jax.random.fold_in(key, i), overlap=overlap)
+    jax.block_until_ready(next(steps))  # warm-up: compiles
+    start = time.perf_counter()
+    for _ in range(args.train_updates):
+        state, metrics = next(steps)
+    jax.block_until_ready(metrics)
+    return args.train_updates * args.num_envs * cfg.ppo.num_steps / (time.perf_counter() - start)
+
+
+MEASUREMENTS = {
+    # name: (what, function of args)
+    "minigrid_env_steps_per_s": lambda a: env_only_steps_per_s(a, fast=False),
+    "fast_env_steps_per_s": lambda a: env_only_steps_per_s(a, fast=True),
+    "minigrid_train_frames_per_s": lambda a: train_frames_per_s(a, fast=False, overlap=False),
+    "train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=False),
+    "overlap_train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=True),
+}
 
 
 def main(argv=None) -> dict:
@@ -95,37 +102,35 @@ def main(argv=None) -> dict:
     if args.view < 3 or args.view % 2 == 0 or args.num_envs <= 0 or args.repeats <= 0 or args.train_updates <= 0:
         cli.fail("--view must be odd >= 3; --num-envs, --repeats and --train-updates positive")
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    env_rates, train_runs = [], []
-    for r in range(args.repeats):
-        env_rates.append(env_only_steps_per_s(args))
-        train_runs.append(train_frames_per_s(args))
-        print(f"repeat {r}: env-only {env_rates[-1]:.0f} steps/s, "
-              f"training {train_runs[-1]['train_frames_per_s']:.0f} frames/s "
-              f"(collect {train_runs[-1]['collect_share']:.0%} of the time)", flush=True)
+    runs = {name: [] for name in MEASUREMENTS}
+    for r in range(args.repeats):  # interleaved, so load changes hit every figure alike
+        for name, measure in MEASUREMENTS.items():
+            runs[name].append(measure(args))
+            print(f"repeat {r}: {name} = {runs[name][-1]:.0f}", flush=True)
     import jax
 
-    env_rate = statistics.median(env_rates)
-    train_rate = statistics.median(r["train_frames_per_s"] for r in train_runs)
+    med = {name: statistics.median(values) for name, values in runs.items()}
     result = {
-        "env": args.env,
-        "view": args.view,
-        "num_envs": args.num_envs,
-        "repeats": args.repeats,
-        "env_steps_per_s": round(env_rate, 1),
-        "train_frames_per_s": round(train_rate, 1),
-        "ratio": round(train_rate / env_rate, 3),
-        "learner_frames_per_s": round(statistics.median(r["learner_frames_per_s"] for r in train_runs), 1),
-        "collect_share": round(statistics.median(r["collect_share"] for r in train_runs), 3),
-        "env_steps_per_s_runs": [round(x, 1) for x in env_rates],
-        "train_frames_per_s_runs": [round(r["train_frames_per_s"], 1) for r in train_runs],
+        "env": args.env, "view": args.view, "num_envs": args.num_envs, "repeats": args.repeats,
+        **{name: round(value, 1) for name, value in med.items()},
+        # The issue-2 figures: minigrid's env-only rate and training on minigrid's observations.
+        "env_steps_per_s": round(med["minigrid_env_steps_per_s"], 1),
+        "ratio": round(med["minigrid_train_frames_per_s"] / med["minigrid_env_steps_per_s"], 3),
+        "fast_obs_speedup": round(med["fast_env_steps_per_s"] / med["minigrid_env_steps_per_s"], 2),
+        "train_over_fast_env": round(med["train_frames_per_s"] / med["fast_env_steps_per_s"], 3),
+        "overlap_train_over_fast_env": round(med["overlap_train_frames_per_s"] / med["fast_env_steps_per_s"], 3),
+        "overlap_speedup": round(med["overlap_train_frames_per_s"] / med["train_frames_per_s"], 2),
+        "train_speedup_over_minigrid": round(med["train_frames_per_s"] / med["minigrid_train_frames_per_s"], 2),
+        "runs": {name: [round(v, 1) for v in values] for name, values in runs.items()},
         "cpu_per_wall": round((time.process_time() - cpu0) / (time.perf_counter() - wall0), 2),
         "load_avg_1m": round(os.getloadavg()[0], 2),
         "cpus": os.cpu_count(),
         "jax": jax.__version__,
         "python": platform.python_version(),
     }
-    print(f"MiniGrid env-only: {env_rate:.0f} steps/s; PPO training end to end: {train_rate:.0f} frames/s; "
-          f"ratio {result['ratio']:.2f}")
+    print(f"env-only steps/s: minigrid {med['minigrid_env_steps_per_s']:.0f}, fast {med['fast_env_steps_per_s']:.0f} "
+          f"({result['fast_obs_speedup']:.1f}x); training frames/s: minigrid obs {med['minigrid_train_frames_per_s']:.0f}, "
+          f"fast {med['train_frames_per_s']:.0f}, fast+overlap {med['overlap_train_frames_per_s']:.0f}")
     print(json.dumps(result))
     return result
 

@@ -16,6 +16,8 @@ from minigrid.core.constants import COLOR_TO_IDX, DIR_TO_VEC, OBJECT_TO_IDX
 from minigrid.envs.babyai.core.roomgrid_level import RoomGridLevel
 from minigrid.minigrid_env import MiniGridEnv
 
+from jaxhrl import fast_reset
+
 log = logging.getLogger("jaxhrl")
 
 WALL = np.array([OBJECT_TO_IDX["wall"], COLOR_TO_IDX["grey"], 0], np.uint8)  # what Grid.slice pads with
@@ -122,7 +124,7 @@ class GridCache:
             grown[:, : self.grids.shape[1], : self.grids.shape[2]] = self.grids
             self.grids = grown
         self.grids[i] = WALL
-        self.grids[i, pad : pad + env.width, pad : pad + env.height] = env.grid.encode()
+        self.grids[i, pad : pad + env.width, pad : pad + env.height] = fast_reset.encode_grid(env.grid)
 
     def refresh_front(self, i: int) -> None:
         """Re-encode the cell in front of env i's agent (the only one pickup/drop/toggle change)."""

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -28,10 +27,14 @@ NUM_OBJECT_IDS, NUM_COLOR_IDS, NUM_STATE_IDS = 11, 6, 3  # minigrid's id ranges
 
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
-    id_embed: int = 8
-    """Embedding width of each of the object, colour and state ids (concatenated: 3x)."""
+    id_embed: int = 0
+    """Embedding width of each of the object, colour and state ids (concatenated: 3x), or 0:
+    one-hot ids (20 channels) straight into the first conv. Embedding then a linear conv is a
+    low-rank case of a conv over one-hot ids, and the embedding's gather/scatter made the PPO
+    update 1.5x slower here (971 vs 640 ms per 2560-frame update at 11x11), so one-hot is default."""
     conv: tuple[int, ...] = (16, 32, 64)
-    """Channels of the three 2x2 convs (max-pool 2 after the first), as in BabyAI's basic model."""
+    """Channels of the three 2x2 convs (max-pool 2 after the first), as in BabyAI's basic model.
+    The first conv's output is the update's largest tensor: 8/16/32 channels measured 527/640/808 ms."""
     memory: int = 128
     """LSTM units. BabyAI used the image size (576 at 11x11); 128 learns GoToObj as well and
     makes the per-step LSTM ~20x cheaper."""
@@ -72,14 +75,12 @@ class ImageEncoder(nn.Module):
     def __call__(self, image):
         image = image.astype(jnp.int32)
         e = self.cfg.id_embed
-        x = jnp.concatenate(
-            [
-                nn.Embed(NUM_OBJECT_IDS, e, name="object")(image[..., 0]),
-                nn.Embed(NUM_COLOR_IDS, e, name="color")(image[..., 1]),
-                nn.Embed(NUM_STATE_IDS, e, name="state")(image[..., 2]),
-            ],
-            axis=-1,
-        )  # [B, V, V, 3e]
+        sizes = {"object": NUM_OBJECT_IDS, "color": NUM_COLOR_IDS, "state": NUM_STATE_IDS}
+        if e:
+            parts = [nn.Embed(n, e, name=name)(image[..., c]) for c, (name, n) in enumerate(sizes.items())]
+        else:
+            parts = [jax.nn.one_hot(image[..., c], n) for c, n in enumerate(sizes.values())]
+        x = jnp.concatenate(parts, axis=-1)  # [B, V, V, 3e] or [B, V, V, 20]
         for i, features in enumerate(self.cfg.conv):
             x = nn.relu(Conv2x2(features)(x))
             if i == 0:

@@ -17,6 +17,7 @@ from jaxhrl.checkpoint import Checkpointer
 from jaxhrl.evaluation import evaluate
 from jaxhrl.metrics import MetricsWriter
 from jaxhrl.networks import ActorCritic, NetworkConfig
+from jaxhrl.pipeline import training_steps
 from jaxhrl.rollout import RolloutCollector
 from jaxhrl.vecenv import VecEnv
 
@@ -49,6 +50,10 @@ class SkillTrainConfig:
     """Continue from the latest checkpoint in run_dir (its saved config wins, except frames)."""
     progress: bool = True
     """Show a progress bar on stderr."""
+    overlap: bool = False
+    """Collect the next rollout while the update runs (both cores busy; one-update policy lag)."""
+    fast_obs: bool = True
+    """Vectorised, bit-identical observations instead of minigrid's pure-Python code."""
     ppo: learners.PPOConfig = learners.PPOConfig()
     a2c: learners.A2CConfig = learners.A2CConfig()
     net: NetworkConfig = NetworkConfig()
@@ -97,7 +102,7 @@ def train(cfg: SkillTrainConfig) -> dict:
     writer = MetricsWriter(run_dir, resume_frames=host["frames"] if cfg.resume else None)
 
     vec = VecEnv(cfg.env, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), cfg.view,
-                 episodes=host["episodes"])
+                 episodes=host["episodes"], fast=cfg.fast_obs)
     # A fixed seed fixes the whole run. A resumed run restarts its episodes (from the saved episode
     # counters) and folds its sampling key from the update count, so it is reproducible but not
     # bit-identical to an uninterrupted run.
@@ -112,10 +117,12 @@ def train(cfg: SkillTrainConfig) -> dict:
     t_log, frames_log = time.perf_counter(), frames
     next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
     update_metrics = []
+    update_key = jax.random.fold_in(root, 1)
+    steps = training_steps(state, collector, update, lambda i, start=updates: jax.random.fold_in(update_key, start + i),
+                           overlap=cfg.overlap)
     try:
         while frames < cfg.frames:
-            rollout = collector.collect(state.params)
-            state, metrics = update(state, rollout, jax.random.fold_in(jax.random.fold_in(root, 1), updates))
+            state, metrics = next(steps)
             update_metrics.append(metrics)
             frames += frames_per_update
             updates += 1
@@ -127,7 +134,7 @@ def train(cfg: SkillTrainConfig) -> dict:
                 last.update({f"loss/{k}": float(np.mean(v)) for k, v in
                              jax.tree.map(lambda *x: np.stack(x), *jax.device_get(update_metrics)).items()})
                 ev = evaluate(act, state.params, cfg.env, cfg.eval_episodes, cfg.net.memory, cfg.view,
-                              greedy=cfg.eval_greedy)
+                              greedy=cfg.eval_greedy, fast=cfg.fast_obs)
                 last.update({f"eval/{k}": v for k, v in ev.items()})
                 checkpointer.save(updates, state, {"frames": frames, "updates": updates,
                                                    "episodes": vec.episodes.tolist()})

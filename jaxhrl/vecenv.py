@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jaxhrl import envs, fast_obs, vocab
+from jaxhrl import envs, fast_obs, fast_reset, vocab
 from jaxhrl.envs import SkillObs
 
 
@@ -46,6 +46,7 @@ class VecEnv:
         if self.fast:
             for env in self.envs:  # an instance attribute: minigrid's step/reset call self.gen_obs()
                 env.gen_obs = _no_image_obs.__get__(env)
+                fast_reset.install(env)
         self._image = np.zeros((num_envs, view_size, view_size, 3), np.uint8)
         self._tokens = np.zeros((num_envs, vocab.MAX_MISSION_LEN), np.int32)
         self._mask = np.zeros((num_envs, vocab.MAX_MISSION_LEN), bool)

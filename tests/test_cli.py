@@ -93,3 +93,26 @@ def test_existing_run_needs_resume(tmp_path, capsys):
         skills.main(["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--run-dir", str(tmp_path)])
     assert exit_.value.code == 2 and "--resume" in capsys.readouterr().err
     assert (tmp_path / "metrics.jsonl").read_text() == ""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overlap", [False, True])
+def test_a_fixed_seed_gives_the_same_run(tmp_path, overlap):
+    from jaxhrl import learners
+    from jaxhrl.networks import NetworkConfig
+    from jaxhrl.skill_training import SkillTrainConfig, train
+
+    cfg = SkillTrainConfig(
+        skill="goto", env="BabyAI-GoToLocalS5N2-v0", run_dir=tmp_path / "a", frames=256, view=7,
+        log_interval=128, eval_episodes=4, progress=False, overlap=overlap,
+        ppo=learners.PPOConfig(num_envs=4, num_steps=16, recurrence=8, minibatches=2, epochs=1),
+        net=NetworkConfig(memory=16, conv=(4, 8, 8), goal=16),
+    )
+    train(cfg)
+    train(SkillTrainConfig(**{**cfg.__dict__, "run_dir": tmp_path / "b"}))
+
+    def lines(run):
+        out = [json.loads(ln) for ln in (tmp_path / run / "metrics.jsonl").read_text().splitlines()]
+        return [{k: v for k, v in ln.items() if k != "fps"} for ln in out]
+
+    assert len(lines("a")) == 2 and lines("a") == lines("b")

@@ -105,3 +105,24 @@ def test_unsupported_env_falls_back_and_logs_once(caplog):
     assert sum("do not support" in r.message for r in caplog.records) == 1
     obs = vecs[0].reset()
     assert obs.image.shape == (1, 11, 11, 3)
+
+
+@pytest.mark.parametrize("level", ["BabyAI-GoToImpUnlock-v0", "BabyAI-UnblockPickup-v0", "BabyAI-Open-v0",
+                                   "BabyAI-GoToObjMazeOpen-v0"])
+def test_fast_reset_generates_exactly_the_same_levels(level):
+    from jaxhrl import fast_reset
+
+    stock, fast = envs.make_env(level), envs.make_env(level)
+    fast_reset.install(fast)
+    for seed in range(40):
+        envs.quiet_reset(stock, seed)
+        envs.quiet_reset(fast, seed)
+        assert stock.mission == fast.mission
+        assert tuple(stock.agent_pos) == tuple(fast.agent_pos) and stock.agent_dir == fast.agent_dir
+        np.testing.assert_array_equal(fast_reset.encode_grid(fast.grid), stock.grid.encode())
+        # and the check agrees after objects were moved around by random play
+        rng = np.random.default_rng(seed)
+        for _ in range(30):
+            fast.step(int(rng.integers(0, 6)))
+        assert fast_reset.check_objs_reachable(fast, raise_exc=False) == type(fast).check_objs_reachable(
+            fast, raise_exc=False)
