@@ -83,6 +83,18 @@ def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
     return args.train_updates * args.num_envs * cfg.ppo.num_steps / (time.perf_counter() - start)
 
 
+def reset_ms(args: Args, fast: bool) -> float:
+    """Milliseconds per reset (new level + first observation) of one env."""
+    from jaxhrl.vecenv import VecEnv
+
+    vec = VecEnv(args.env, 1, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast)
+    resets, start = 0, time.perf_counter()
+    while time.perf_counter() - start < args.env_seconds / 4:
+        vec.reset()
+        resets += 1
+    return 1000 * (time.perf_counter() - start) / resets
+
+
 MEASUREMENTS = {
     # name: (what, function of args)
     "minigrid_env_steps_per_s": lambda a: env_only_steps_per_s(a, fast=False),
@@ -90,6 +102,8 @@ MEASUREMENTS = {
     "minigrid_train_frames_per_s": lambda a: train_frames_per_s(a, fast=False, overlap=False),
     "train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=False),
     "overlap_train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=True),
+    "minigrid_reset_ms": lambda a: reset_ms(a, fast=False),
+    "fast_reset_ms": lambda a: reset_ms(a, fast=True),
 }
 
 
@@ -106,22 +120,25 @@ def main(argv=None) -> dict:
     for r in range(args.repeats):  # interleaved, so load changes hit every figure alike
         for name, measure in MEASUREMENTS.items():
             runs[name].append(measure(args))
-            print(f"repeat {r}: {name} = {runs[name][-1]:.0f}", flush=True)
+            print(f"repeat {r}: {name} = {runs[name][-1]:.2f}", flush=True)
     import jax
 
     med = {name: statistics.median(values) for name, values in runs.items()}
     result = {
         "env": args.env, "view": args.view, "num_envs": args.num_envs, "repeats": args.repeats,
-        **{name: round(value, 1) for name, value in med.items()},
-        # The issue-2 figures: minigrid's env-only rate and training on minigrid's observations.
+        **{name: round(value, 3) for name, value in med.items()},
+        # Headline: training (default path) against MiniGrid's own env-only rate.
         "env_steps_per_s": round(med["minigrid_env_steps_per_s"], 1),
-        "ratio": round(med["minigrid_train_frames_per_s"] / med["minigrid_env_steps_per_s"], 3),
+        "ratio": round(med["train_frames_per_s"] / med["minigrid_env_steps_per_s"], 3),
+        "minigrid_train_over_minigrid_env": round(
+            med["minigrid_train_frames_per_s"] / med["minigrid_env_steps_per_s"], 3),
         "fast_obs_speedup": round(med["fast_env_steps_per_s"] / med["minigrid_env_steps_per_s"], 2),
         "train_over_fast_env": round(med["train_frames_per_s"] / med["fast_env_steps_per_s"], 3),
         "overlap_train_over_fast_env": round(med["overlap_train_frames_per_s"] / med["fast_env_steps_per_s"], 3),
         "overlap_speedup": round(med["overlap_train_frames_per_s"] / med["train_frames_per_s"], 2),
         "train_speedup_over_minigrid": round(med["train_frames_per_s"] / med["minigrid_train_frames_per_s"], 2),
-        "runs": {name: [round(v, 1) for v in values] for name, values in runs.items()},
+        "reset_speedup": round(med["minigrid_reset_ms"] / med["fast_reset_ms"], 2),
+        "runs": {name: [round(v, 3) for v in values] for name, values in runs.items()},
         "cpu_per_wall": round((time.process_time() - cpu0) / (time.perf_counter() - wall0), 2),
         "load_avg_1m": round(os.getloadavg()[0], 2),
         "cpus": os.cpu_count(),

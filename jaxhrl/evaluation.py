@@ -13,7 +13,7 @@ from jaxhrl.vecenv import VecEnv
 
 
 def evaluate(act, params, env_id: str, episodes: int, memory: int, view_size: int = 11,
-             greedy: bool = True, key=None, max_parallel: int = 64, fast: bool = True) -> dict:
+             greedy: bool = False, key=None, max_parallel: int = 64, fast: bool = True) -> dict:
     """Run episodes with seeds ``eval_seed(0 .. episodes-1)``; every run sees the same levels.
 
     Env k plays episodes k, k + E, k + 2E, ... (E parallel envs), so the result does not depend on

@@ -44,8 +44,9 @@ class SkillTrainConfig:
     """Frames between log lines; each line comes with an evaluation and a checkpoint."""
     eval_episodes: int = 100
     """Held-out evaluation episodes per log interval."""
-    eval_greedy: bool = True
-    """Evaluate the argmax policy (else sample actions)."""
+    eval_greedy: bool = False
+    """Evaluate the argmax policy instead of the sampled one that is trained (greedy recurrent
+    policies can loop: on GoToLocal greedy success lagged sampled success by ~0.25 here)."""
     resume: bool = False
     """Continue from the latest checkpoint in run_dir (its saved config wins, except frames)."""
     progress: bool = True

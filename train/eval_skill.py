@@ -23,8 +23,8 @@ class EvalConfig:
     """Held-out episodes (seeds never used in training)."""
     env: str | None = None
     """Level to evaluate on; default: the level the run trained on."""
-    greedy: bool = True
-    """Argmax actions (else sampled)."""
+    greedy: bool = False
+    """Argmax actions instead of sampling them from the policy."""
 
 
 def main(args=None) -> dict:
