@@ -16,7 +16,7 @@ import gymnasium as gym
 import minigrid  # noqa: F401  (registers the MiniGrid and BabyAI ids)
 import numpy as np
 
-from jaxhrl import vocab
+from jaxhrl import levels, vocab  # noqa: F401  (levels registers the JaxHRL-* ids)
 
 # Evaluation episodes use seeds at or above this; training seeds are drawn below it, so the two
 # sets of generated levels never share a seed.
@@ -69,9 +69,11 @@ def tokenize_mission(mission: str) -> tuple[np.ndarray, np.ndarray]:
     return tokens, mask
 
 
-def train_seed(seed: int, env_index: int, episode: int) -> int:
-    """Deterministic seed of a training episode, always below EVAL_SEED_BASE."""
-    state = np.random.SeedSequence([seed, env_index, episode]).generate_state(1)[0]
+def train_seed(seed: int, env_index: int, episode: int, stream: int = 0) -> int:
+    """Deterministic seed of a training episode, always below EVAL_SEED_BASE.
+
+    ``stream`` separates the seeds of different levels trained in one run (the curriculum)."""
+    state = np.random.SeedSequence([seed, stream, env_index, episode]).generate_state(1)[0]
     return int(state) % EVAL_SEED_BASE
 
 

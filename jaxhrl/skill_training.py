@@ -6,14 +6,16 @@ import dataclasses
 import json
 import pathlib
 import time
+import zlib
 from typing import Literal
 
 import jax
 import numpy as np
 import tqdm
 
-from jaxhrl import agent, envs, learners
+from jaxhrl import agent, envs, learners, levels
 from jaxhrl.checkpoint import Checkpointer
+from jaxhrl.curriculum import Curriculum, CurriculumConfig
 from jaxhrl.evaluation import evaluate
 from jaxhrl.metrics import MetricsWriter
 from jaxhrl.networks import ActorCritic, NetworkConfig
@@ -31,9 +33,10 @@ class SkillTrainConfig:
     run_dir: pathlib.Path
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json."""
     env: str | None = None
-    """Gymnasium id of the level to train on, e.g. BabyAI-GoToObj-v0."""
+    """Gymnasium id of one level to train on, e.g. BabyAI-GoToObj-v0; omit it to train over the
+    skill's curriculum of JaxHRL levels (jaxhrl/levels.py)."""
     frames: int = 300_000
-    """Environment frames to train for (with --resume: the new total)."""
+    """Environment frames to train for, F_max for the curriculum (with --resume: the new total)."""
     seed: int = 1
     """Seeds parameters, action sampling and every training episode's level."""
     algo: Literal["ppo", "a2c"] = "ppo"
@@ -58,6 +61,7 @@ class SkillTrainConfig:
     ppo: learners.PPOConfig = learners.PPOConfig()
     a2c: learners.A2CConfig = learners.A2CConfig()
     net: NetworkConfig = NetworkConfig()
+    curriculum: CurriculumConfig = CurriculumConfig()
 
     @property
     def learner(self):
@@ -75,6 +79,7 @@ def config_from_json(data: dict) -> SkillTrainConfig:
     data["run_dir"] = pathlib.Path(data["run_dir"])
     data["ppo"] = learners.PPOConfig(**data["ppo"])
     data["a2c"] = learners.A2CConfig(**data["a2c"])
+    data["curriculum"] = CurriculumConfig(**data.get("curriculum", {}))
     data["net"] = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()})
     return SkillTrainConfig(**data)
 
@@ -91,60 +96,86 @@ def build(cfg: SkillTrainConfig):
 
 
 def train(cfg: SkillTrainConfig) -> dict:
-    """Train until ``cfg.frames``; returns the last metrics line."""
+    """Train until ``cfg.frames`` (or until the curriculum is done); returns the last metrics line.
+
+    With ``cfg.env`` None the skill's curriculum (`levels.SCENES`, Algorithm 2) picks the level:
+    every log interval is one attempt, scored by the evaluation success rate on that level.
+    """
     run_dir = pathlib.Path(cfg.run_dir)
     network, state, update, act, value = build(cfg)
     learner = cfg.learner
     checkpointer = Checkpointer(run_dir / "checkpoints")
-    host = {"frames": 0, "updates": 0, "episodes": None}
+    host = {"frames": 0, "updates": 0, "episodes": {}, "curriculum": None}
     if cfg.resume and checkpointer.latest_step() is not None:
         state, host = checkpointer.restore(state)
     (run_dir / "config.json").write_text(json.dumps(config_to_json(cfg), indent=2) + "\n")
     writer = MetricsWriter(run_dir, resume_frames=host["frames"] if cfg.resume else None)
+    curriculum = None
+    if cfg.env is None:
+        curriculum = Curriculum([[spec.env_id for spec in scene] for scene in levels.SCENES[cfg.skill]],
+                                cfg.curriculum)
+        if host["curriculum"]:
+            curriculum.load_json(host["curriculum"])
+    episodes = dict(host["episodes"])  # env id -> episodes started per env, so levels never repeat
 
-    vec = VecEnv(cfg.env, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), cfg.view,
-                 episodes=host["episodes"], fast=cfg.fast_obs)
     # A fixed seed fixes the whole run. A resumed run restarts its episodes (from the saved episode
     # counters) and folds its sampling key from the update count, so it is reproducible but not
     # bit-identical to an uninterrupted run.
     root = jax.random.key(cfg.seed + 1)
-    collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
-                                 cfg.net.memory, learner.gamma, jax.random.fold_in(root, host["updates"]))
+    update_key = jax.random.fold_in(root, 1)
+
+    def start(env_id: str, updates: int):
+        stream = zlib.crc32(env_id.encode())
+        vec = VecEnv(env_id, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e, stream), cfg.view,
+                     episodes=episodes.get(env_id), fast=cfg.fast_obs)
+        collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
+                                     cfg.net.memory, learner.gamma, jax.random.fold_in(root, updates))
+        steps = training_steps(state, collector, update,
+                               lambda i: jax.random.fold_in(update_key, updates + i), overlap=cfg.overlap)
+        return env_id, vec, collector, steps
+
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
+    env_id, vec, collector, steps = start(curriculum.env_id if curriculum else cfg.env, updates)
     bar = tqdm.tqdm(total=cfg.frames, initial=frames, unit="frame", disable=not cfg.progress,
-                    dynamic_ncols=True, desc=f"{cfg.skill} {cfg.env}")
+                    dynamic_ncols=True, desc=f"{cfg.skill} {cfg.env or 'curriculum'}")
     last = {}
     t_log, frames_log = time.perf_counter(), frames
     next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
     update_metrics = []
-    update_key = jax.random.fold_in(root, 1)
-    steps = training_steps(state, collector, update, lambda i, start=updates: jax.random.fold_in(update_key, start + i),
-                           overlap=cfg.overlap)
     try:
-        while frames < cfg.frames:
+        while frames < cfg.frames and not (curriculum and curriculum.done):
             state, metrics = next(steps)
             update_metrics.append(metrics)
             frames += frames_per_update
             updates += 1
             bar.update(frames_per_update)
-            if frames >= next_log or frames >= cfg.frames:
-                fps = (frames - frames_log) / (time.perf_counter() - t_log)
-                last = {"frames": frames, "updates": updates, "fps": round(fps, 1)}
-                last.update(collector.stats.pop())
-                last.update({f"loss/{k}": float(np.mean(v)) for k, v in
-                             jax.tree.map(lambda *x: np.stack(x), *jax.device_get(update_metrics)).items()})
-                ev = evaluate(act, state.params, cfg.env, cfg.eval_episodes, cfg.net.memory, cfg.view,
-                              greedy=cfg.eval_greedy, fast=cfg.fast_obs)
-                last.update({f"eval/{k}": v for k, v in ev.items()})
-                checkpointer.save(updates, state, {"frames": frames, "updates": updates,
-                                                   "episodes": vec.episodes.tolist()})
-                writer.write(last)
-                bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.2f}")
-                update_metrics = []
-                next_log += cfg.log_interval
-                t_log, frames_log = time.perf_counter(), frames
+            if frames < next_log and frames < cfg.frames:
+                continue
+            fps = (frames - frames_log) / (time.perf_counter() - t_log)
+            last = {"frames": frames, "updates": updates, "fps": round(fps, 1), "env": env_id}
+            last.update(collector.stats.pop())
+            last.update({f"loss/{k}": float(np.mean(v)) for k, v in
+                         jax.tree.map(lambda *x: np.stack(x), *jax.device_get(update_metrics)).items()})
+            ev = evaluate(act, state.params, env_id, cfg.eval_episodes, cfg.net.memory, cfg.view,
+                          greedy=cfg.eval_greedy, fast=cfg.fast_obs)
+            last.update({f"eval/{k}": v for k, v in ev.items()})
+            episodes[env_id] = vec.episodes.tolist()
+            if curriculum:
+                last.update({"curriculum/scene": curriculum.scene, "curriculum/level": curriculum.level})
+                last["curriculum/event"] = curriculum.update(ev["success_rate"])
+            checkpointer.save(updates, state, {"frames": frames, "updates": updates, "episodes": episodes,
+                                               "curriculum": curriculum.to_json() if curriculum else None})
+            writer.write(last)
+            bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.2f}")
+            if curriculum and not curriculum.done and curriculum.env_id != env_id:
+                steps.close()
+                env_id, vec, collector, steps = start(curriculum.env_id, updates)
+            update_metrics = []
+            next_log += cfg.log_interval
+            t_log, frames_log = time.perf_counter(), frames
     finally:
+        steps.close()
         bar.close()
         writer.close()
         checkpointer.close()

@@ -116,3 +116,21 @@ def test_a_fixed_seed_gives_the_same_run(tmp_path, overlap):
         return [{k: v for k, v in ln.items() if k != "fps"} for ln in out]
 
     assert len(lines("a")) == 2 and lines("a") == lines("b")
+
+
+@pytest.mark.slow
+def test_curriculum_run_logs_scene_and_level_and_resumes(tmp_path):
+    run_dir = tmp_path / "cur"
+    args = [a for a in TINY if a not in ("--env", "BabyAI-GoToObj-v0")]
+    args[args.index("goto")] = "open"
+    out = run("skills.py", *args, "--frames", "512", "--run-dir", str(run_dir), "--curriculum.t-up", "0.0")
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    # t_up = 0 advances after every interval: level 0 then level 1 of the first Open scene
+    assert [(ln["curriculum/scene"], ln["curriculum/level"]) for ln in lines] == [(0, 0), (0, 1)]
+    assert lines[0]["env"] == "JaxHRL-Open-1x2-N0-v0" and lines[1]["env"] == "JaxHRL-Open-1x2-N2-v0"
+    assert all(ln["curriculum/event"] == "advance" for ln in lines)
+    out = run("skills.py", *args, "--frames", "768", "--run-dir", str(run_dir), "--resume")
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert (lines[-1]["curriculum/scene"], lines[-1]["curriculum/level"]) == (0, 2)  # resumed where it was

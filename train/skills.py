@@ -25,12 +25,11 @@ def validate(cfg: SkillTrainConfig) -> SkillTrainConfig:
         cfg = type(cfg)(**{**old.__dict__, "frames": cfg.frames, "resume": True, "progress": cfg.progress})
     elif not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()):
         raise cli.UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
-    if cfg.env is None:
-        raise cli.UsageError("--env is required (training a skill over a curriculum is not implemented yet)")
-    try:
-        envs.check_env_id(cfg.env)
-    except ValueError as err:
-        raise cli.UsageError(str(err)) from None
+    if cfg.env is not None:  # without --env the skill's curriculum picks the levels
+        try:
+            envs.check_env_id(cfg.env)
+        except ValueError as err:
+            raise cli.UsageError(str(err)) from None
     for name in ("frames", "log_interval", "eval_episodes"):
         if getattr(cfg, name) <= 0:
             raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")

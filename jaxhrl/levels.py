@@ -1,0 +1,148 @@
+"""BabyAI levels whose missions are exactly the goal grammar and whose success is its verifier.
+
+Stock levels word missions differently ("open the door", "pick up a ...") and never name the
+goals the planner will command. `GrammarLevel` builds a RoomGrid of ``rows x cols`` rooms with
+distractors, closed (and optionally locked) doors, and one goal of one skill:
+
+* goto / pickup: a ball, box or key of a colour no distractor shares, in the agent's room (or, with
+  ``open_doors``, in any room: every door is then open, as after the planner opened them);
+* open: a closed door of the agent's room, the only door of its colour;
+* unlock: a locked door of the agent's room, the only door of its colour, with its key somewhere
+  the agent can reach without passing a locked door.
+
+Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open]-v0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+from minigrid.core.constants import COLOR_NAMES
+from minigrid.envs.babyai.core.roomgrid_level import RejectSampling, RoomGridLevel
+from minigrid.envs.babyai.core.verifier import ActionInstr
+
+from jaxhrl import grammar, verifiers
+
+
+@dataclasses.dataclass(frozen=True)
+class LevelSpec:
+    skill: str
+    rows: int = 1
+    cols: int = 1
+    distractors: int = 0
+    locked: int = 0
+    """Extra locked doors elsewhere (never needed for the goal)."""
+    open_doors: bool = False
+    """All doors open (goto/pickup only): the goal may be in any room."""
+    room_size: int = 8
+
+    @property
+    def env_id(self) -> str:
+        name = f"JaxHRL-{self.skill.capitalize()}-{self.rows}x{self.cols}-N{self.distractors}"
+        name += f"-L{self.locked}" if self.locked else ""
+        name += "-Open" if self.open_doors else ""
+        return name + ("" if self.room_size == 8 else f"-S{self.room_size}") + "-v0"
+
+
+class GrammarInstr(ActionInstr):
+    """A BabyAI instruction for one grammar choice: success exactly when its verifier holds."""
+
+    def __init__(self, choice: grammar.Choice):
+        super().__init__()
+        self.choice = choice
+
+    def surface(self, env):
+        return self.choice.text
+
+    def verify_action(self, action):
+        return "success" if verifiers.achieved(self.env, self.choice) else "continue"
+
+
+class GrammarLevel(RoomGridLevel):
+    def __init__(self, spec: LevelSpec, **kwargs):
+        self.level = spec
+        super().__init__(num_rows=spec.rows, num_cols=spec.cols, room_size=spec.room_size, **kwargs)
+
+    def gen_mission(self):
+        spec = self.level
+        i, j = self._rand_int(0, spec.cols), self._rand_int(0, spec.rows)
+        self.place_agent(i, j)
+        doors = self.connect_all() if spec.rows * spec.cols > 1 else []
+        room = self.get_room(i, j)
+        own_doors = [d for d in room.doors if d is not None]
+        if spec.skill in ("goto", "pickup"):
+            if spec.open_doors:
+                ti, tj = self._rand_int(0, spec.cols), self._rand_int(0, spec.rows)
+            else:
+                ti, tj = i, j
+            target, _ = self.add_object(ti, tj, self._rand_elem(grammar.TYPES), self._rand_color())
+            choice = grammar.Choice(spec.skill, target.color, target.type)
+        else:
+            if not own_doors:
+                raise RejectSampling("the agent's room has no door")
+            target = self._rand_elem(own_doors)
+            for door in doors:  # make the target's colour unique among doors
+                if door is not target and door.color == target.color:
+                    door.color = self._rand_elem([c for c in COLOR_NAMES if c != target.color])
+            if spec.skill == "unlock":
+                target.is_locked, target.is_open = True, False
+                self.add_object(i, j, "key", target.color)  # in the agent's room: always reachable
+            choice = grammar.Choice(spec.skill, target.color, "door")
+        self._lock_others(doors, target, spec.locked)
+        self._add_distractors(spec.distractors, avoid=(choice.color, choice.type))
+        if spec.open_doors:
+            self.open_all_doors()
+        self.check_objs_reachable()
+        self.instrs = GrammarInstr(choice)
+
+    def _add_distractors(self, count, avoid):
+        """Random objects in random rooms; none shares the goal's (colour, type), so "the" is exact."""
+        combos = [(c, t) for c in COLOR_NAMES for t in grammar.TYPES if (c, t) != avoid]
+        for _ in range(count):
+            color, kind = self._rand_elem(combos)
+            self.add_object(self._rand_int(0, self.level.cols), self._rand_int(0, self.level.rows), kind, color)
+
+    def _lock_others(self, doors, target, count):
+        others = [d for d in doors if d is not target and d.color != target.color]
+        for door in others[:count]:  # connect_all's order is already random
+            door.is_locked, door.is_open = True, False
+
+
+def register(spec: LevelSpec) -> str:
+    if spec.env_id not in gym.registry:
+        gym.register(id=spec.env_id, entry_point=GrammarLevel, kwargs={"spec": spec})
+    return spec.env_id
+
+
+# Scenes of rising difficulty per skill (the curriculum walks them in order): one room, then more
+# distractors, then 2 and 3x3-room grids like the test levels with closed and locked doors around.
+SCENES: dict[str, list[list[LevelSpec]]] = {
+    "goto": [
+        [LevelSpec("goto", distractors=n) for n in (0, 1, 3, 5, 7)],
+        [LevelSpec("goto", 1, 2, distractors=n) for n in (2, 5, 8)],
+        [LevelSpec("goto", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
+        [LevelSpec("goto", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
+    ],
+    "pickup": [
+        [LevelSpec("pickup", distractors=n) for n in (0, 1, 3, 5, 7)],
+        [LevelSpec("pickup", 1, 2, distractors=n) for n in (2, 5, 8)],
+        [LevelSpec("pickup", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
+        [LevelSpec("pickup", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
+    ],
+    "open": [
+        [LevelSpec("open", 1, 2, distractors=n) for n in (0, 2, 5)],
+        [LevelSpec("open", 2, 2, distractors=n) for n in (2, 5, 8)],
+        [LevelSpec("open", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
+    ],
+    "unlock": [
+        [LevelSpec("unlock", 1, 2, distractors=n) for n in (0, 2, 5)],
+        [LevelSpec("unlock", 2, 2, distractors=n) for n in (2, 5, 8)],
+        [LevelSpec("unlock", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
+    ],
+}
+
+for _scenes in SCENES.values():
+    for _scene in _scenes:
+        for _spec in _scene:
+            register(_spec)

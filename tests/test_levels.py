@@ -1,0 +1,54 @@
+import pytest
+from minigrid.envs.babyai.core.verifier import GoToInstr, ObjDesc, OpenInstr, PickupInstr
+from minigrid.utils.baby_ai_bot import BabyAIBot
+
+from jaxhrl import envs, grammar, levels
+
+ALL_SPECS = [spec for scenes in levels.SCENES.values() for scene in scenes for spec in scene]
+
+
+@pytest.mark.parametrize("spec", ALL_SPECS, ids=lambda s: s.env_id)
+def test_every_level_generates_missions_in_the_grammar(spec):
+    env = envs.make_env(spec.env_id)
+    assert (env.width, env.height) == (spec.cols * 7 + 1, spec.rows * 7 + 1)
+    for seed in range(3):
+        envs.quiet_reset(env, seed)
+        index = grammar.parse(env.mission)
+        assert index is not None and grammar.CHOICES[index].skill == spec.skill, env.mission
+        choice = grammar.CHOICES[index]
+        objs = [o for o in env.grid.grid if o is not None and o.type == choice.type and o.color == choice.color]
+        if spec.skill in ("goto", "pickup"):
+            assert len(objs) == 1  # no distractor shares the goal: "the" is exact
+        else:
+            assert len(objs) == 1 and not objs[0].is_open  # the only door of its colour, closed
+            assert objs[0].is_locked == (spec.skill == "unlock")
+            if spec.skill == "unlock":
+                assert any(o is not None and o.type == "key" and o.color == choice.color for o in env.grid.grid)
+
+
+def _stock_instr(choice):
+    """The BabyAI instruction with the same goal, for the bot (which plans from stock instrs)."""
+    if choice.skill == "goto":
+        return GoToInstr(ObjDesc(choice.type, choice.color))
+    if choice.skill == "pickup":
+        return PickupInstr(ObjDesc(choice.type, choice.color))
+    return OpenInstr(ObjDesc("door", choice.color))  # the bot fetches the key of a locked door
+
+
+@pytest.mark.parametrize("skill", grammar.SKILLS)
+def test_the_bot_solves_the_hardest_level_and_success_is_the_verifier(skill):
+    spec = levels.SCENES[skill][-1][-1]
+    env = envs.make_env(spec.env_id)
+    for seed in range(5):
+        envs.quiet_reset(env, seed)
+        mine = env.instrs
+        env.instrs = _stock_instr(mine.choice)
+        env.instrs.reset_verifier(env)
+        bot = BabyAIBot(env)
+        env.instrs = mine
+        for _ in range(env.max_steps):
+            _, reward, terminated, truncated, _ = env.step(bot.replan())
+            if terminated or truncated:
+                break
+        assert terminated and envs.success(reward, terminated)
+        assert reward == pytest.approx(1 - 0.9 * env.step_count / env.max_steps)
