@@ -36,6 +36,9 @@ def test_tiny_training_run_writes_metrics_checkpoints_and_resumes(tmp_path):
     assert any((run_dir / "tensorboard").glob("events.out.tfevents.*"))
     assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["2", "4"]
 
+    moved = tmp_path / "moved"  # a run folder keeps working after it is moved (e.g. into the repo)
+    run_dir.rename(moved)
+    run_dir = moved
     out = run("skills.py", *TINY, "--frames", "768", "--run-dir", str(run_dir), "--resume")
     assert out.returncode == 0, out.stderr
     lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]

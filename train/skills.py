@@ -22,7 +22,8 @@ def validate(cfg: SkillTrainConfig) -> SkillTrainConfig:
     saved = run_dir / "config.json"
     if cfg.resume and saved.exists():
         old = config_from_json(json.loads(saved.read_text()))
-        cfg = type(cfg)(**{**old.__dict__, "frames": cfg.frames, "resume": True, "progress": cfg.progress})
+        cfg = type(cfg)(**{**old.__dict__, "run_dir": run_dir, "frames": cfg.frames, "resume": True,
+                           "progress": cfg.progress})
     elif not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()):
         raise cli.UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
     if cfg.env is not None:  # without --env the skill's curriculum picks the levels
