@@ -36,8 +36,9 @@ class NetworkConfig:
     """Channels of the three 2x2 convs (max-pool 2 after the first), as in BabyAI's basic model.
     The first conv's output is the update's largest tensor: 8/16/32 channels measured 527/640/808 ms."""
     memory: int = 128
-    """LSTM units. BabyAI used the image size (576 at 11x11); 128 learns GoToObj as well and
-    makes the per-step LSTM ~20x cheaper."""
+    """LSTM units. The original used the image size (576 at 11x11), ~7x the LSTM FLOPs of 128;
+    128 reached 1.0 held-out success on GoToObj within 77k frames (seed 1). 576 was not compared
+    for sample efficiency."""
     word_embed: int = 32
     """Word embedding width of the goal encoder."""
     goal: int = 128
