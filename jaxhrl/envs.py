@@ -8,6 +8,7 @@ mission as fixed-vocabulary tokens. Planner/baseline observation: `full_grid`, a
 from __future__ import annotations
 
 import contextlib
+import difflib
 import functools
 import io
 from typing import NamedTuple
@@ -35,7 +36,7 @@ class SkillObs(NamedTuple):
 def check_env_id(env_id: str) -> None:
     """Raise ValueError with a helpful message for an id gymnasium does not know."""
     if env_id not in gym.registry:
-        close = [k for k in gym.registry if env_id.lower().split("-")[1:2] == k.lower().split("-")[1:2]]
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=1)
         hint = f" (did you mean {close[0]}?)" if close else ""
         raise ValueError(f"unknown environment id {env_id!r}{hint}")
 

@@ -86,7 +86,7 @@ def test_update_compiles_once(learner):
     assert update._cache_size() == 1
 
 
-def test_ppo_loss_is_zero_ratio_gradient_free_at_old_policy():
+def test_ppo_loss_at_the_old_policy_has_ratio_one_and_clips_nothing():
     # With log_prob_old equal to the current policy, ratio == 1 and nothing is clipped.
     template, _ = _setup("ppo")
     ro = random_rollout(4)

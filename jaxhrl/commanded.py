@@ -1,0 +1,159 @@
+"""Commanded-goal evaluation of a skill inside a test level (e.g. GoToImpUnlock).
+
+States come from the BabyAI bot playing the level's own mission for a random number of steps
+(guarded: its ``replan`` can loop forever on some GoToImpUnlock seeds); the skill is then given a
+random *achievable* goal of its kind and runs from a fresh LSTM state until the goal's verifier
+holds, ``max_steps`` pass, or the episode ends. Achievable: the object or door exists and is
+reachable without passing a locked door whose key the agent does not hold; for unlock, the
+door's key is itself reachable or carried.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import signal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from minigrid.utils.baby_ai_bot import BabyAIBot
+
+from jaxhrl import envs, grammar, verifiers, vocab
+from jaxhrl.networks import ResetLSTM
+
+
+class BotTimeout(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float):
+    """Raise BotTimeout if the body runs longer than ``seconds`` (SIGALRM: main thread only)."""
+
+    def handler(signum, frame):
+        raise BotTimeout
+
+    old = signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _passable(cell, carrying) -> bool:
+    if cell is None or cell.type in ("goal", "floor"):
+        return True
+    if cell.type == "door":
+        return not cell.is_locked or _holds_key(carrying, cell.color)
+    return False
+
+
+def _holds_key(carrying, color) -> bool:
+    return carrying is not None and carrying.type == "key" and carrying.color == color
+
+
+def reachable_cells(env) -> set:
+    """Cells the agent can walk to (closed doors count as openable, locked ones need the key)."""
+    env = env.unwrapped
+    start = tuple(env.agent_pos)
+    seen, queue = {start}, collections.deque([start])
+    while queue:
+        x, y = queue.popleft()
+        for nx, ny in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+            if (nx, ny) in seen or not (0 <= nx < env.width and 0 <= ny < env.height):
+                continue
+            if _passable(env.grid.get(nx, ny), env.carrying):
+                seen.add((nx, ny))
+                queue.append((nx, ny))
+    return seen
+
+
+def achievable_goals(env, skill: str) -> list[int]:
+    """Choice indices of ``skill`` achievable from ``env``'s state (duplicates removed)."""
+    env = env.unwrapped
+    cells = reachable_cells(env)
+
+    def next_to_reach(x, y):
+        return any((x + dx, y + dy) in cells for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)))
+
+    objects, doors = [], []
+    for j in range(env.height):
+        for i in range(env.width):
+            cell = env.grid.get(i, j)
+            if cell is None or not next_to_reach(i, j):
+                continue
+            if cell.type in grammar.TYPES and cell.color in grammar.COLORS:
+                objects.append(cell)
+            elif cell.type == "door" and cell.color in grammar.COLORS:
+                doors.append(cell)
+    keys = {o.color for o in objects if o.type == "key"}
+    if env.carrying is not None and env.carrying.type == "key":
+        keys.add(env.carrying.color)
+    if skill in ("goto", "pickup"):
+        goals = {grammar.index(skill, o.color, o.type) for o in objects}
+    elif skill == "open":
+        goals = {grammar.index("open", d.color, "door") for d in doors if not d.is_open and not d.is_locked}
+    else:
+        goals = {grammar.index("unlock", d.color, "door") for d in doors if d.is_locked and d.color in keys}
+    return sorted(goals)
+
+
+def _skill_obs(env, view: int):
+    grid, vis = env.unwrapped.gen_obs_grid(view)
+    return grid.encode(vis)[None]
+
+
+def run_option(act, params, env, choice: int, memory: int, view: int, max_steps: int, key):
+    """Run the skill for ``choice`` from env's current state; (achieved, steps, key)."""
+    tokens, mask = vocab.tokenize(grammar.CHOICES[choice].text, max_len=8)
+    tokens, mask = tokens[None], mask[None]
+    carry = ResetLSTM.initial_carry(1, memory)
+    reset, greedy = np.ones(1, bool), jnp.asarray(False)
+    for step in range(1, max_steps + 1):
+        action, _, _, carry, key = act(params, carry, _skill_obs(env, view), tokens, mask, reset, key, greedy)
+        _, _, terminated, truncated, _ = env.step(int(action[0]))
+        reset = np.zeros(1, bool)
+        if verifiers.achieved(env, choice):
+            return True, step, key
+        if terminated or truncated:
+            break
+    return False, step, key
+
+
+def commanded_success(act, params, skill: str, env_id: str, episodes: int, memory: int, view: int = 11,
+                      max_steps: int = 128, max_bot_steps: int = 60, seed: int = 0) -> dict:
+    """Success rate and mean steps to success of ``skill`` on random achievable goals."""
+    rng = np.random.default_rng(seed)
+    env = envs.make_env(env_id, view)
+    key = jax.random.key(seed)
+    successes, steps, episode_seed, bot_failures = [], [], 0, 0
+    while len(successes) < episodes:
+        envs.quiet_reset(env, envs.eval_seed(episode_seed))
+        episode_seed += 1
+        bot = BabyAIBot(env)
+        ended = False
+        try:
+            for _ in range(int(rng.integers(0, max_bot_steps))):
+                with time_limit(1.0):
+                    action = bot.replan()
+                _, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    ended = True
+                    break
+        except BotTimeout:
+            bot_failures += 1  # keep the state reached so far
+        except Exception:  # the bot asserts on some states it cannot plan from
+            bot_failures += 1
+        goals = [] if ended else [g for g in achievable_goals(env, skill) if not verifiers.achieved(env, g)]
+        if not goals:
+            continue
+        ok, n, key = run_option(act, params, env, int(rng.choice(goals)), memory, view, max_steps, key)
+        successes.append(ok)
+        if ok:
+            steps.append(n)
+    return {"success_rate": float(np.mean(successes)),
+            "mean_steps_to_success": float(np.mean(steps)) if steps else None,
+            "bot_failures": bot_failures}
