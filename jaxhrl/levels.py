@@ -6,9 +6,9 @@ distractors, closed (and optionally locked) doors, and one goal of one skill:
 
 * goto / pickup: a ball, box or key of a colour no distractor shares, in the agent's room (or, with
   ``open_doors``, in any room: every door is then open, as after the planner opened them);
-* open: a closed door of the agent's room, the only door of its colour;
-* unlock: a locked door of the agent's room, the only door of its colour, with its key somewhere
-  the agent can reach without passing a locked door.
+* open: a closed door of the agent's room (with ``open_doors``: of any room), the only door of
+  its colour;
+* unlock: likewise a locked door, with its key in a room the agent reaches without passing it.
 
 Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open]-v0``.
 """
@@ -34,7 +34,7 @@ class LevelSpec:
     locked: int = 0
     """Extra locked doors elsewhere (never needed for the goal)."""
     open_doors: bool = False
-    """All doors open (goto/pickup only): the goal may be in any room."""
+    """All doors but the goal's (and locked ones) open: the goal may be in any room."""
     room_size: int = 8
 
     @property
@@ -79,22 +79,40 @@ class GrammarLevel(RoomGridLevel):
             target, _ = self.add_object(ti, tj, self._rand_elem(grammar.TYPES), self._rand_color())
             choice = grammar.Choice(spec.skill, target.color, target.type)
         else:
-            if not own_doors:
+            candidates = doors if spec.open_doors else own_doors
+            if not candidates:
                 raise RejectSampling("the agent's room has no door")
-            target = self._rand_elem(own_doors)
+            target = self._rand_elem(candidates)
             for door in doors:  # make the target's colour unique among doors
                 if door is not target and door.color == target.color:
                     door.color = self._rand_elem([c for c in COLOR_NAMES if c != target.color])
             if spec.skill == "unlock":
                 target.is_locked, target.is_open = True, False
-                self.add_object(i, j, "key", target.color)  # in the agent's room: always reachable
+                ki, kj = self._rand_elem(self._rooms_reachable_without(room, target))
+                self.add_object(ki, kj, "key", target.color)  # never behind the door it opens
             choice = grammar.Choice(spec.skill, target.color, "door")
         self._lock_others(doors, target, spec.locked)
         self._add_distractors(spec.distractors, avoid=(choice.color, choice.type))
-        if spec.open_doors:
-            self.open_all_doors()
+        if spec.open_doors:  # as after the planner opened them: all but the goal and locked doors
+            for door in doors:
+                if door is not target and not door.is_locked:
+                    door.is_open = True
         self.check_objs_reachable()
         self.instrs = GrammarInstr(choice)
+
+    def _rooms_reachable_without(self, start, blocked_door):
+        """(col, row) of rooms reachable from ``start`` through doors other than ``blocked_door``."""
+        seen, stack = [], [start]
+        while stack:
+            room = stack.pop()
+            if room in seen:
+                continue
+            seen.append(room)
+            for door, neighbour in zip(room.doors, room.neighbors):
+                if door is not None and door is not blocked_door and neighbour is not None:
+                    stack.append(neighbour)
+        size = self.room_size - 1
+        return [(r.top[0] // size, r.top[1] // size) for r in seen]
 
     def _add_distractors(self, count, avoid):
         """Random objects in random rooms; none shares the goal's (colour, type), so "the" is exact."""
@@ -134,11 +152,14 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
         [LevelSpec("open", 1, 2, distractors=n) for n in (0, 2, 5)],
         [LevelSpec("open", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("open", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
+        [LevelSpec("open", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
     ],
     "unlock": [
-        [LevelSpec("unlock", 1, 2, distractors=n) for n in (0, 2, 5)],
+        [LevelSpec("unlock", 1, 2, room_size=s) for s in (5, 6, 8)],  # small rooms first: key, door
+        [LevelSpec("unlock", 1, 2, distractors=n) for n in (2, 5)],
         [LevelSpec("unlock", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
+        [LevelSpec("unlock", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
     ],
 }
 
