@@ -179,6 +179,9 @@ def train(cfg: SkillTrainConfig) -> dict:
         bar.close()
         writer.close()
         checkpointer.close()
+    if not last and (run_dir / "metrics.jsonl").exists():  # resumed a finished run: nothing to do
+        lines = (run_dir / "metrics.jsonl").read_text().splitlines()
+        last = json.loads(lines[-1]) if lines else {}
     return last
 
 

@@ -45,6 +45,11 @@ def test_tiny_training_run_writes_metrics_checkpoints_and_resumes(tmp_path):
     assert [ln["frames"] for ln in lines] == [256, 512, 768]
     assert lines[-1]["updates"] == 6
 
+    out = run("skills.py", *TINY, "--frames", "768", "--run-dir", str(run_dir), "--resume")  # finished: no-op
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1])["frames"] == 768
+    assert len((run_dir / "metrics.jsonl").read_text().splitlines()) == 3
+
     out = run("eval_skill.py", "--run-dir", str(run_dir), "--episodes", "5")
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
