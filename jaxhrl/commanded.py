@@ -23,7 +23,7 @@ from jaxhrl import envs, grammar, verifiers, vocab
 from jaxhrl.networks import ResetLSTM
 
 
-class BotTimeout(Exception):
+class BotTimeout(BaseException):  # not Exception: the bot must not swallow it
     pass
 
 
