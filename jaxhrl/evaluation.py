@@ -27,24 +27,18 @@ def evaluate(act, params, env_id: str, episodes: int, memory: int, view_size: in
     key = jax.random.key(0) if key is None else key
     greedy = jnp.asarray(greedy)
     returns, lengths, successes = {}, {}, {}
-    running_return = np.zeros(width)
-    running_length = np.zeros(width, np.int64)
     while len(returns) < episodes:
         episode_ids = (vec.episodes - 1) * width + np.arange(width)  # episode each env is playing
         tokens, mask = trim(obs.tokens, obs.mask)
         action, _, _, carry, key = act(params, carry, obs.image, tokens, mask, reset, key, greedy)
         step = vec.step(np.asarray(action))
-        running_return += step.reward
-        running_length += 1
         ended = step.terminated | step.truncated
         for i in np.flatnonzero(ended):
             ep = int(episode_ids[i])
             if ep < episodes:
-                returns[ep] = float(running_return[i])
-                lengths[ep] = int(running_length[i])
+                returns[ep] = float(step.episode_return[i])
+                lengths[ep] = int(step.episode_length[i])
                 successes[ep] = envs.success(step.reward[i], step.terminated[i])
-        running_return[ended] = 0.0
-        running_length[ended] = 0
         obs, reset = step.obs, ended
     return {
         "success_rate": float(np.mean(list(successes.values()))),

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxhrl import vocab
+from jaxhrl import envs, vocab
 from jaxhrl.agent import Rollout
 from jaxhrl.networks import ResetLSTM
 from jaxhrl.vecenv import VecEnv
@@ -53,8 +53,6 @@ class RolloutCollector:
         self.reset = np.ones(n, bool)
         self.carry = ResetLSTM.initial_carry(n, memory)
         self.key = key
-        self.ep_return = np.zeros(n, np.float64)
-        self.ep_length = np.zeros(n, np.int64)
         self.stats = EpisodeStats()
         self._greedy = jnp.asarray(False)
 
@@ -71,17 +69,19 @@ class RolloutCollector:
         chunk_carries = []
         table: dict[str, int] = {}  # mission -> row of the goal table
         table_rows = []
+        rows_now = np.zeros(n, np.int32)  # each env's row; missions change only at episode starts
 
         for t in range(t_max):
             if t % self.recurrence == 0:
                 chunk_carries.append(self.carry)
             obs = self.obs
-            for i, mission in enumerate(self.vec.missions):
-                row = table.get(mission)
-                if row is None:
-                    row = table[mission] = len(table_rows)
+            for i in range(n) if t == 0 else np.flatnonzero(self.reset):
+                mission = self.vec.missions[i]
+                if mission not in table:
+                    table[mission] = len(table_rows)
                     table_rows.append((obs.tokens[i], obs.mask[i]))
-                goal_index[t, i] = row
+                rows_now[i] = table[mission]
+            goal_index[t] = rows_now
             tokens, mask = trim(obs.tokens, obs.mask)
             a, logp, v, carry, self.key = self.act(
                 params, self.carry, obs.image, tokens, mask, self.reset, self.key, self._greedy
@@ -98,7 +98,7 @@ class RolloutCollector:
             ended = step.terminated | step.truncated
             image[t], reset[t], action[t], log_prob[t], value[t] = obs.image, self.reset, a, logp, v
             reward[t], done[t] = r, ended
-            self._record_episodes(step.reward, step.terminated, ended)
+            self._record_episodes(step)
             self.obs, self.reset, self.carry = step.obs, ended, carry
 
         tokens, mask = trim(*map(np.stack, zip(*table_rows)))
@@ -112,12 +112,8 @@ class RolloutCollector:
         return Rollout(image, goal_index, reset, action, log_prob, value, reward, done, carry,
                        goal_tokens, goal_mask, last_value)
 
-    def _record_episodes(self, reward, terminated, ended):
-        self.ep_return += reward
-        self.ep_length += 1
-        for i in np.flatnonzero(ended):
-            self.stats.returns.append(float(self.ep_return[i]))
-            self.stats.lengths.append(int(self.ep_length[i]))
-            self.stats.successes.append(bool(terminated[i] and reward[i] > 0))
-        self.ep_return[ended] = 0.0
-        self.ep_length[ended] = 0
+    def _record_episodes(self, step):
+        for i in np.flatnonzero(step.terminated | step.truncated):
+            self.stats.returns.append(float(step.episode_return[i]))
+            self.stats.lengths.append(int(step.episode_length[i]))
+            self.stats.successes.append(envs.success(step.reward[i], step.terminated[i]))

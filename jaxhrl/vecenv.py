@@ -16,6 +16,8 @@ class StepResult(NamedTuple):
     terminated: np.ndarray  # [N] bool: success/failure, no bootstrap
     truncated: np.ndarray  # [N] bool: time limit, bootstrap from final_obs
     final_obs: SkillObs  # where an episode ended: its last observation (elsewhere: = obs)
+    episode_return: np.ndarray  # [N] float64: where an episode ended, its undiscounted return
+    episode_length: np.ndarray  # [N] int64: where an episode ended, its number of steps
 
 
 def _no_image_obs(env):
@@ -50,6 +52,8 @@ class VecEnv:
         self._image = np.zeros((num_envs, view_size, view_size, 3), np.uint8)
         self._tokens = np.zeros((num_envs, vocab.MAX_MISSION_LEN), np.int32)
         self._mask = np.zeros((num_envs, vocab.MAX_MISSION_LEN), bool)
+        self._return = np.zeros(num_envs, np.float64)  # of the episode each env is playing
+        self._length = np.zeros(num_envs, np.int64)
 
     @property
     def num_envs(self) -> int:
@@ -71,6 +75,7 @@ class VecEnv:
         return SkillObs(self._image.copy(), self._tokens.copy(), self._mask.copy())
 
     def reset(self) -> SkillObs:
+        self._return[:], self._length[:] = 0.0, 0
         for i in range(self.num_envs):
             obs = self._reset_one(i)
             self._set_mission(i, obs["mission"])
@@ -92,6 +97,10 @@ class VecEnv:
             if self.fast and action in fast_obs.GRID_CHANGING_ACTIONS:
                 self.cache.refresh_front(i)
         ended = np.flatnonzero(terminated | truncated)
+        self._return += reward
+        self._length += 1
+        episode_return, episode_length = self._return.copy(), self._length.copy()
+        self._return[ended], self._length[ended] = 0.0, 0
         if self.fast:
             self._image[:] = self.cache.views()
         else:
@@ -106,7 +115,8 @@ class VecEnv:
         if self.fast and len(ended):
             self._image[ended] = self.cache.views(ended)
         obs = self._snapshot()
-        return StepResult(obs, reward, terminated, truncated, obs if final is None else final)
+        return StepResult(obs, reward, terminated, truncated, obs if final is None else final,
+                          episode_return, episode_length)
 
     def full_grid(self, i: int) -> np.ndarray:
         """Full observation of env i, as `envs.full_grid` (from the cache on the fast path)."""

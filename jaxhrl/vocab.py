@@ -53,8 +53,7 @@ def tokenize(mission: str, max_len: int = MAX_MISSION_LEN) -> tuple[np.ndarray, 
 
 def detokenize(tokens: np.ndarray) -> str:
     """Inverse of `tokenize` up to punctuation and unknown words."""
-    id_to_word = {i: w for w, i in WORD_TO_ID.items()}
-    return " ".join(id_to_word.get(int(t), "<unk>") for t in tokens if t != PAD)
+    return " ".join(WORDS[t - 2] if t >= 2 else "<unk>" for t in map(int, tokens) if t != PAD)
 
 
 def bucket_length(length: int, minimum: int = 8) -> int:
