@@ -136,13 +136,12 @@ def commanded_success(act, params, skill: str, env_id: str, episodes: int, memor
         bot = BabyAIBot(env)
         ended = False
         try:
-            for _ in range(int(rng.integers(0, max_bot_steps))):
-                with time_limit(1.0):
-                    action = bot.replan()
-                _, _, term, trunc, _ = env.step(action)
-                if term or trunc:
-                    ended = True
-                    break
+            with time_limit(5.0):  # one budget for the whole prefix: the bot can loop in or across replans
+                for _ in range(int(rng.integers(0, max_bot_steps))):
+                    _, _, term, trunc, _ = env.step(bot.replan())
+                    if term or trunc:
+                        ended = True
+                        break
         except BotTimeout:
             bot_failures += 1  # keep the state reached so far
         except Exception:  # the bot asserts on some states it cannot plan from

@@ -36,16 +36,16 @@ def _stock_instr(choice):
     return OpenInstr(ObjDesc("door", choice.color))  # the bot fetches the key of a locked door
 
 
-# Unlock is left out: on its hardest level BabyAIBot.replan sometimes loops in a way the SIGALRM
-# guard did not stop under the full suite (seen twice); to be investigated.
-@pytest.mark.parametrize("skill", ["goto", "open", "pickup"])
+@pytest.mark.parametrize("skill", grammar.SKILLS)
 def test_the_bot_solves_the_hardest_level_and_success_is_the_verifier(skill):
     from jaxhrl.commanded import BotTimeout, time_limit
 
     spec = levels.SCENES[skill][-1][-1]
     env = envs.make_env(spec.env_id)
     solved = 0
-    for seed in range(15):  # the bot's replan() can loop forever near locked doors: guarded, skipped
+    # The bot can loop near locked doors: inside one replan() or as replans that never finish the
+    # episode. The guard is one wall-clock budget per episode; such seeds are skipped.
+    for seed in range(15):
         envs.quiet_reset(env, seed)
         mine = env.instrs
         env.instrs = _stock_instr(mine.choice)
@@ -53,12 +53,11 @@ def test_the_bot_solves_the_hardest_level_and_success_is_the_verifier(skill):
         bot = BabyAIBot(env)
         env.instrs = mine
         try:
-            for _ in range(env.max_steps):
-                with time_limit(2.0):
-                    action = bot.replan()
-                _, reward, terminated, truncated, _ = env.step(action)
-                if terminated or truncated:
-                    break
+            with time_limit(10.0):
+                for _ in range(env.max_steps):
+                    _, reward, terminated, truncated, _ = env.step(bot.replan())
+                    if terminated or truncated:
+                        break
         except BotTimeout:
             continue
         assert terminated and envs.success(reward, terminated)
