@@ -17,7 +17,7 @@ import gymnasium as gym
 import minigrid  # noqa: F401  (registers the MiniGrid and BabyAI ids)
 import numpy as np
 
-from jaxhrl import levels, vocab  # noqa: F401  (levels registers the JaxHRL-* ids)
+from jaxhrl import fast_reset, levels, vocab  # noqa: F401  (levels registers the JaxHRL-* ids)
 
 # Evaluation episodes use seeds at or above this; training seeds are drawn below it, so the two
 # sets of generated levels never share a seed.
@@ -98,7 +98,7 @@ def full_grid(env, encoded: np.ndarray | None = None) -> np.ndarray:
     """
     env = env.unwrapped
     out = np.zeros((env.width, env.height, FULL_GRID_CHANNELS), np.uint8)
-    out[..., :3] = env.grid.encode() if encoded is None else encoded
+    out[..., :3] = fast_reset.encode_grid(env.grid) if encoded is None else encoded
     x, y = env.agent_pos
     out[x, y, 3] = 1 + env.agent_dir
     if env.carrying is not None:
