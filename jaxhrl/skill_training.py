@@ -122,21 +122,21 @@ def train(cfg: SkillTrainConfig) -> dict:
     # counters) and folds its sampling key from the update count, so it is reproducible but not
     # bit-identical to an uninterrupted run.
     root = jax.random.key(cfg.seed + 1)
-    update_key = jax.random.fold_in(root, 1)
+    act_key, update_key = jax.random.fold_in(root, 0), jax.random.fold_in(root, 1)  # separate streams
 
-    def start(env_id: str, updates: int):
+    def start(env_id: str, state, updates: int):
         stream = zlib.crc32(env_id.encode())
         vec = VecEnv(env_id, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e, stream), cfg.view,
                      episodes=episodes.get(env_id), fast=cfg.fast_obs)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
-                                     cfg.net.memory, learner.gamma, jax.random.fold_in(root, updates))
+                                     cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates))
         steps = training_steps(state, collector, update,
                                lambda i: jax.random.fold_in(update_key, updates + i), overlap=cfg.overlap)
         return env_id, vec, collector, steps
 
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
-    env_id, vec, collector, steps = start(curriculum.env_id if curriculum else cfg.env, updates)
+    env_id, vec, collector, steps = start(curriculum.env_id if curriculum else cfg.env, state, updates)
     bar = tqdm.tqdm(total=cfg.frames, initial=frames, unit="frame", disable=not cfg.progress,
                     dynamic_ncols=True, desc=f"{cfg.skill} {cfg.env or 'curriculum'}")
     last = {}
@@ -170,7 +170,7 @@ def train(cfg: SkillTrainConfig) -> dict:
             bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.2f}")
             if curriculum and not curriculum.done and curriculum.env_id != env_id:
                 steps.close()
-                env_id, vec, collector, steps = start(curriculum.env_id, updates)
+                env_id, vec, collector, steps = start(curriculum.env_id, state, updates)
             update_metrics = []
             next_log += cfg.log_interval
             t_log, frames_log = time.perf_counter(), frames
