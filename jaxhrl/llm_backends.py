@@ -77,23 +77,17 @@ class EmbeddedBackend:
         self._lock = threading.Lock()
 
     def complete(self, system: str, user: str, timeout: float | None = None) -> Completion:
+        """``timeout`` is not enforced here: llama.cpp cannot be interrupted while it processes
+        the prompt (nearly all of a call), and the grammar caps the answer at about 16 tokens, so
+        a call always ends; its answer is worth keeping even when it came late."""
         start = time.monotonic()
-        deadline = None if timeout is None else start + timeout
-
-        def past_deadline(tokens, logits) -> bool:
-            # Checked per generated token; prompt processing itself cannot be interrupted.
-            return deadline is not None and time.monotonic() > deadline
-
         with self._lock:
             out = self._llm.create_chat_completion(
                 messages=[{"role": "system", "content": system}, {"role": "user", "content": user}],
-                grammar=self._grammar, temperature=0.0, max_tokens=self.max_tokens,
-                stopping_criteria=[past_deadline])
-        seconds = time.monotonic() - start
-        if deadline is not None and time.monotonic() > deadline:
-            raise BackendTimeout(f"embedded call took {seconds:.1f} s (limit {timeout} s)")
+                grammar=self._grammar, temperature=0.0, max_tokens=self.max_tokens)
         usage = out.get("usage") or {}
-        return Completion(out["choices"][0]["message"]["content"] or "", usage.get("prompt_tokens", -1), seconds)
+        return Completion(out["choices"][0]["message"]["content"] or "", usage.get("prompt_tokens", -1),
+                          time.monotonic() - start)
 
     def close(self) -> None:
         with self._lock:
