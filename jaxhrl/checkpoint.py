@@ -8,6 +8,14 @@ import jax
 import orbax.checkpoint as ocp
 
 
+def _items(state) -> dict:
+    """What is saved of a train state: params, optimiser state, step (+ a DQN's target params)."""
+    items = {"params": state.params, "opt_state": state.opt_state, "step": state.step}
+    if getattr(state, "target_params", None) is not None:
+        items["target_params"] = state.target_params
+    return items
+
+
 class Checkpointer:
     """``<dir>/<step>/{state,host}``; saving is synchronous so a kill never leaves half a step."""
 
@@ -18,7 +26,7 @@ class Checkpointer:
         self._manager = ocp.CheckpointManager(pathlib.Path(directory).absolute(), options=options)
 
     def save(self, step: int, state, host: dict) -> None:
-        items = {"params": state.params, "opt_state": state.opt_state, "step": state.step}
+        items = _items(state)
         self._manager.save(step, args=ocp.args.Composite(
             state=ocp.args.StandardSave(items), host=ocp.args.JsonSave(host)))
 
@@ -30,7 +38,7 @@ class Checkpointer:
         step = self._manager.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError("no checkpoint to restore")
-        target = {"params": like.params, "opt_state": like.opt_state, "step": like.step}
+        target = _items(like)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         out = self._manager.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract), host=ocp.args.JsonRestore()))

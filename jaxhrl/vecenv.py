@@ -35,7 +35,7 @@ class VecEnv:
     """
 
     def __init__(self, env_id: str, num_envs: int, seed_fn, view_size: int = 11, episodes=None,
-                 fast: bool = True):
+                 fast: bool = True, keep_final_grids: bool = False):
         self.envs = [envs.make_env(env_id, view_size) for _ in range(num_envs)]
         self.seed_fn = seed_fn
         # episodes[i] counts the episodes env i has started: with seed_fn it fixes the next level.
@@ -52,6 +52,10 @@ class VecEnv:
         self._image = np.zeros((num_envs, view_size, view_size, 3), np.uint8)
         self._tokens = np.zeros((num_envs, vocab.MAX_MISSION_LEN), np.int32)
         self._mask = np.zeros((num_envs, vocab.MAX_MISSION_LEN), bool)
+        # With keep_final_grids, `step` leaves the full grid of every env whose episode just ended
+        # (before its reset) in final_grids: the planner bootstraps truncated options from it.
+        self.keep_final_grids = keep_final_grids
+        self.final_grids: dict[int, np.ndarray] = {}
         self._return = np.zeros(num_envs, np.float64)  # of the episode each env is playing
         self._length = np.zeros(num_envs, np.int64)
 
@@ -107,6 +111,8 @@ class VecEnv:
             for i in range(n):
                 self._image[i] = last_obs[i]["image"]
         final = self._snapshot() if len(ended) else None  # the ended episodes' last frames
+        if self.keep_final_grids:
+            self.final_grids = {int(i): self.full_grid(i) for i in ended}
         for i in ended:
             obs = self._reset_one(i)
             self._set_mission(i, obs["mission"])
