@@ -195,7 +195,7 @@ class LLMTeacher:
                 prompt_tokens=float(np.mean(self._tokens)) if self._tokens else float("nan"),
                 labels_per_s=out["labels"] / max(1e-9, time.monotonic() - self._started),
                 breaker_open=float(self._breaker.is_open()), breaker_trips=float(self._breaker.trips))
-        return out
+        return {f"teacher/{k}": v for k, v in out.items()}  # the log namespace BotTeacher uses too
 
     def drain(self, timeout: float | None = None) -> bool:
         """Wait until nothing is queued or in flight (tests, benchmarks, shutdown); True if so."""
@@ -291,3 +291,8 @@ def make_llm_teacher(run_dir: str, backend: str = "embedded", config: CacheConfi
     os.makedirs(run_dir, exist_ok=True)
     return LLMTeacher(make_backend(backend, **backend_options), label_path or os.path.join(run_dir, DB_NAME),
                       config)
+
+
+def stats_of(teacher) -> dict[str, float]:
+    """``teacher.stats()`` without the ``teacher/`` log prefix (tests, benchmarks)."""
+    return {k.removeprefix("teacher/"): v for k, v in teacher.stats().items()}

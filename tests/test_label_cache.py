@@ -9,7 +9,7 @@ import pytest
 
 from jaxhrl import grammar, prompt
 from jaxhrl.envs import make_env, quiet_reset
-from jaxhrl.label_cache import CacheConfig, LLMTeacher
+from jaxhrl.label_cache import CacheConfig, LLMTeacher, stats_of
 from jaxhrl.llm_backends import BackendError, BackendTimeout, Completion, RateLimited
 
 
@@ -79,7 +79,7 @@ def test_observe_never_waits_for_the_backend(teacher_factory):
     labels, has = teacher.lookup(np.array(keys))
     assert has.all()
     assert [grammar.CHOICES[i].text for i in labels] == [env.mission for env in envs]
-    assert teacher.stats()["labels"] == 40 and teacher.stats()["misses"] == 40
+    assert stats_of(teacher)["labels"] == 40 and stats_of(teacher)["misses"] == 40
 
 
 def test_identical_states_are_asked_once(teacher_factory):
@@ -94,7 +94,7 @@ def test_identical_states_are_asked_once(teacher_factory):
     teacher.drain(timeout=10)
     assert len(keys) == 1 and len(backend.calls) == 1
     teacher.observe(env)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert stats["queued"] == 1 and stats["hits"] == 1 and stats["misses"] == 11
     env.mission = "go to the red ball"  # same grid, another mission: another question
     assert teacher.observe(env) not in keys
@@ -105,7 +105,7 @@ def test_query_false_only_looks(teacher_factory):
     teacher = teacher_factory(backend)
     teacher.observe(next(states(1)), query=False)
     teacher.drain(timeout=5)
-    assert backend.calls == [] and teacher.stats()["queued"] == 0
+    assert backend.calls == [] and stats_of(teacher)["queued"] == 0
 
 
 def test_labels_persist_across_a_reopen_and_are_committed_one_by_one(teacher_factory, tmp_path):
@@ -119,12 +119,12 @@ def test_labels_persist_across_a_reopen_and_are_committed_one_by_one(teacher_fac
     first.close()
     backend = ScriptedBackend()
     second = teacher_factory(backend)
-    assert second.stats()["reused"] == 5
+    assert stats_of(second)["reused"] == 5
     labels, has = second.lookup(keys)
     assert has.all()
     assert [second.observe(env) for env in envs] == list(keys)
     second.drain(timeout=5)
-    assert backend.calls == [] and second.stats()["hits"] == 5
+    assert backend.calls == [] and stats_of(second)["hits"] == 5
     assert second.ask(envs[0]) == labels[0] and backend.calls == []
 
 
@@ -143,14 +143,14 @@ def test_full_queue_drops_and_counts(teacher_factory):
     assert backend.entered.wait(5)  # the worker holds job 0; the queue is empty again
     for env in envs[1:]:
         teacher.observe(env)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert stats["queued"] == 3 and stats["dropped"] == 3
     gate.set()
     teacher.drain(timeout=10)
-    assert teacher.stats()["labels"] == 3
+    assert stats_of(teacher)["labels"] == 3
     teacher.observe(envs[5])  # a dropped state is asked again when seen again
     teacher.drain(timeout=10)
-    assert teacher.stats()["labels"] == 4
+    assert stats_of(teacher)["labels"] == 4
 
 
 def test_invalid_answers_are_stored_as_no_label(teacher_factory):
@@ -161,11 +161,11 @@ def test_invalid_answers_are_stored_as_no_label(teacher_factory):
     teacher.drain(timeout=10)
     labels, has = teacher.lookup(keys)
     assert not has.any() and (labels == -1).all()
-    assert teacher.stats()["invalid"] == 2 and teacher.stats()["labels"] == 0
+    assert stats_of(teacher)["invalid"] == 2 and stats_of(teacher)["labels"] == 0
     for env in envs:  # answered is answered: not asked again
         teacher.observe(env)
     teacher.drain(timeout=5)
-    assert len(backend.calls) == 2 and teacher.stats()["hits"] == 2
+    assert len(backend.calls) == 2 and stats_of(teacher)["hits"] == 2
     assert teacher.ask(envs[0]) is None
 
 
@@ -174,7 +174,7 @@ def test_retries_then_success(teacher_factory):
     teacher = teacher_factory(backend, retries=2)
     key = teacher.observe(next(states(1)))
     teacher.drain(timeout=10)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert (stats["errors"], stats["timeouts"], stats["labels"], stats["requests"]) == (1, 1, 1, 3)
     assert teacher.lookup(np.array([key]))[1].all()
 
@@ -186,7 +186,7 @@ def test_retry_after_is_honoured(teacher_factory):
     teacher.observe(next(states(1)))
     teacher.drain(timeout=10)
     assert time.monotonic() - start >= 0.3
-    assert teacher.stats()["rate_limited"] == 1 and teacher.stats()["labels"] == 1
+    assert stats_of(teacher)["rate_limited"] == 1 and stats_of(teacher)["labels"] == 1
 
 
 def test_failed_state_is_not_stored_and_can_be_asked_again(teacher_factory):
@@ -195,10 +195,10 @@ def test_failed_state_is_not_stored_and_can_be_asked_again(teacher_factory):
     env = next(states(1))
     teacher.observe(env)
     teacher.drain(timeout=10)
-    assert teacher.stats()["failed"] == 1 and teacher.stats()["stored"] == 0
+    assert stats_of(teacher)["failed"] == 1 and stats_of(teacher)["stored"] == 0
     teacher.observe(env)
     teacher.drain(timeout=10)
-    assert teacher.stats()["labels"] == 1
+    assert stats_of(teacher)["labels"] == 1
 
 
 def test_circuit_breaker_stops_sending_then_half_opens(teacher_factory):
@@ -208,16 +208,16 @@ def test_circuit_breaker_stops_sending_then_half_opens(teacher_factory):
     for env in envs[:3]:
         teacher.observe(env)
     teacher.drain(timeout=10)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert stats["breaker_open"] == 1 and stats["errors"] == 3 and stats["breaker_trips"] == 1
     for env in envs[3:]:
         teacher.observe(env)  # dropped at the door while open: nothing is sent
-    assert teacher.stats()["dropped_breaker"] == 3 and len(backend.calls) == 3
+    assert stats_of(teacher)["dropped_breaker"] == 3 and len(backend.calls) == 3
     assert teacher.ask(envs[3]) is None and len(backend.calls) == 3
     time.sleep(0.6)
     teacher.observe(envs[3])  # half-open: this one goes through, succeeds, and closes the breaker
     teacher.drain(timeout=10)
-    assert teacher.stats()["labels"] == 1 and teacher.stats()["breaker_open"] == 0
+    assert stats_of(teacher)["labels"] == 1 and stats_of(teacher)["breaker_open"] == 0
 
 
 def test_ask_blocks_for_an_answer_and_stores_it(teacher_factory):
@@ -235,7 +235,7 @@ def test_stats_are_floats_with_latency(teacher_factory):
     for env in states(3):
         teacher.observe(env)
     teacher.drain(timeout=10)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert all(isinstance(v, float) for v in stats.values())
     assert stats["latency_p50"] == pytest.approx(0.01) and stats["prompt_tokens"] == 10
     assert stats["labels_per_s"] > 0

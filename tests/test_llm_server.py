@@ -19,7 +19,7 @@ import pytest
 
 from jaxhrl import grammar, prompt
 from jaxhrl.envs import make_env, quiet_reset
-from jaxhrl.label_cache import CacheConfig, LLMTeacher, make_llm_teacher
+from jaxhrl.label_cache import CacheConfig, LLMTeacher, stats_of, make_llm_teacher
 from jaxhrl.llm_backends import (BackendError, BackendTimeout, OpenAIBackend, RateLimited,
                                  smollm2_path)
 
@@ -155,7 +155,7 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
 
     keys = [step(env) for env in envs[:5]]
     assert teacher.drain(timeout=20)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert (stats["errors"], stats["rate_limited"], stats["invalid"], stats["timeouts"]) == (1, 1, 2, 2)
     assert stats["labels"] == 2 and stats["failed"] == 1
     labels, has = teacher.lookup(np.array(keys))
@@ -167,7 +167,7 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
     for env in envs[5:]:  # the consumer goes on stepping; nothing it calls waits
         keys.append(step(env))
     teacher.drain(timeout=20)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert stats["errors"] >= 2 and stats["breaker_trips"] >= 1 and stats["dropped_breaker"] >= 1
     assert worst < 0.05
     teacher.close()
@@ -218,7 +218,7 @@ def test_real_server_labels_real_states(llama_server, tmp_path, structured):
     keys = np.array([teacher.observe(env) for env in envs])
     assert teacher.drain(timeout=120)
     labels, has = teacher.lookup(keys)
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert has.all(), stats  # the constraint makes every answer one of the 48
     assert stats["labels"] == len(envs) and stats["errors"] == stats["invalid"] == 0
     assert stats["prompt_tokens"] > 100
@@ -231,12 +231,12 @@ def test_real_server_unsupported_dialect_and_free_text_are_counted(llama_server,
     teacher = make_llm_teacher(str(tmp_path / "a"), "openai", CacheConfig(timeout=60, retries=0),
                                base_url=llama_server, model="planner", structured="json_schema")
     # llama-cpp-python's server rejects OpenAI's json_schema shape (llm-backends.md §4).
-    assert teacher.ask(env, timeout=60) is None and teacher.stats()["errors"] == 1
+    assert teacher.ask(env, timeout=60) is None and stats_of(teacher)["errors"] == 1
     teacher.close()
     teacher = make_llm_teacher(str(tmp_path / "b"), "openai", CacheConfig(timeout=60, retries=0),
                                base_url=llama_server, model="planner", structured="none", max_tokens=24)
     choice = teacher.ask(env, timeout=60)  # unconstrained: valid or counted invalid, never a crash
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert stats["labels"] + stats["invalid"] == 1 and (choice is None) == (stats["invalid"] == 1)
     teacher.close()
 
@@ -248,9 +248,43 @@ def test_embedded_model_labels_a_real_state(tmp_path):
                                max_tokens=32)
     choice = teacher.ask(env, timeout=120)
     assert choice is not None and 0 <= choice < grammar.NUM_CHOICES
-    stats = teacher.stats()
+    stats = stats_of(teacher)
     assert stats["labels"] == 1 and stats["prompt_tokens"] > 200
     key = teacher.observe(env)  # the label is cached under the observe key too
     assert teacher.lookup(np.array([key]))[0][0] == choice
     teacher.close()
     assert os.path.exists(tmp_path / "llm_labels.sqlite")
+
+
+# ------------------------------------------------------------------ human planner, benchmark CLI
+
+
+def test_human_backend_re_asks_until_a_valid_goal(tmp_path):
+    import io
+
+    from jaxhrl.llm_backends import HumanBackend
+
+    out = io.StringIO()
+    backend = HumanBackend(render_dir=str(tmp_path / "pictures"),
+                           stdin=io.StringIO("fly away\n99\nPick up the RED key!\n"), stdout=out)
+    teacher = LLMTeacher(backend, str(tmp_path / "labels.sqlite"), CacheConfig(compact=False, retries=0))
+    env = level_states("BabyAI-GoToObj-v0", [0])[0]
+    assert teacher.ask(env) == grammar.index("pickup", "red", "key")
+    assert out.getvalue().count("not one of the 48 goals") == 2 and prompt.state_text(env) in out.getvalue()
+    assert (tmp_path / "pictures" / "state-00000.png").stat().st_size > 100
+    assert HumanBackend.read_goal("17") == 17 and HumanBackend.read_goal('{"goal": "open the red door"}') == 18
+    assert teacher.ask(level_states("BabyAI-GoToObj-v0", [1])[0]) is None  # end of input: no label
+    assert stats_of(teacher)["errors"] == 1
+    teacher.close()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--backends", "gpt9"], "unknown backend gpt9"),
+    (["--backends", "openai"], "needs --base-url and --model"),
+    (["--states", "0"], "must be positive"),
+])
+def test_teacher_benchmark_bad_input(argv, message):
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    run = subprocess.run([sys.executable, os.path.join(root, "benchmarks", "teacher.py"), *argv],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and message in run.stderr and len(run.stderr.strip().splitlines()) == 1
