@@ -120,7 +120,8 @@ class LLMTeacher:
         self.name = f"llm({backend.name})"
         self._system = prompt.system_prompt(config.compact)
         prompt_id = hashlib.sha256(self._system.encode()).hexdigest()[:12]
-        self.store = LabelStore(label_path, f"{backend.name}|compact={config.compact}|prompt={prompt_id}")
+        identity = getattr(backend, "identity", backend.name)
+        self.store = LabelStore(label_path, f"{identity}|compact={config.compact}|prompt={prompt_id}")
         self._labels = self.store.load()  # key -> choice (-1: answered, but not a valid choice)
         self.reused = len(self._labels)
         self._pending: set[int] = set()
@@ -225,6 +226,9 @@ class LLMTeacher:
                 continue
             try:
                 self._label(job, None)
+            except Exception:  # noqa: BLE001  e.g. the label file's disk is full: count, keep serving
+                with self._lock:
+                    self._count["errors"] += 1
             finally:
                 with self._idle:
                     self._pending.discard(job.key)

@@ -132,6 +132,7 @@ class OpenAIBackend:
         self._openai = openai
         self._extra = _structured_kwargs(structured)
         self.name = f"openai:{model}@{base_url}"
+        self.identity = f"openai:{model}"  # what the labels depend on (not the server's address)
         self.model, self.max_tokens, self.temperature, self.seed = model, max_tokens, temperature, seed
         api_key = os.environ.get(api_key_env) or "no-key"  # the client refuses an empty key
         self._client = openai.OpenAI(base_url=base_url, api_key=api_key, timeout=timeout, max_retries=0)

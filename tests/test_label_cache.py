@@ -239,3 +239,21 @@ def test_stats_are_floats_with_latency(teacher_factory):
     assert all(isinstance(v, float) for v in stats.values())
     assert stats["latency_p50"] == pytest.approx(0.01) and stats["prompt_tokens"] == 10
     assert stats["labels_per_s"] > 0
+
+
+def test_a_failing_label_file_is_counted_and_the_worker_survives(teacher_factory):
+    teacher = teacher_factory(ScriptedBackend())
+    envs = list(states(2))
+    put = teacher.store.put
+
+    def disk_full(*args):
+        raise OSError("disk full")
+
+    teacher.store.put = disk_full
+    teacher.observe(envs[0])
+    teacher.drain(timeout=10)
+    assert stats_of(teacher)["errors"] == 1
+    teacher.store.put = put
+    teacher.observe(envs[1])
+    teacher.drain(timeout=10)
+    assert stats_of(teacher)["labels"] == 1

@@ -173,6 +173,20 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
     teacher.close()
 
 
+def test_a_second_run_reuses_labels_whatever_the_server_address(fault_server, tmp_path):
+    env = level_states("BabyAI-GoToObj-v0", [0])[0]
+    first = make_llm_teacher(str(tmp_path), "openai", base_url=fault_server.url, model="m")
+    choice = first.ask(env, timeout=10)
+    first.close()
+    other = FaultServer()  # the same model served elsewhere
+    second = make_llm_teacher(str(tmp_path), "openai", base_url=other.url, model="m")
+    assert second.ask(env, timeout=10) == choice and other.requests == []
+    second.close()
+    other.kill()
+    with pytest.raises(ValueError, match="another teacher"):
+        make_llm_teacher(str(tmp_path), "openai", base_url=other.url, model="another-model")
+
+
 # ------------------------------------------------------------------ real llama.cpp
 
 
