@@ -30,17 +30,21 @@ class Rollout(NamedTuple):
 
 def init_train_state(network: ActorCritic, tx, view_size: int, key) -> TrainState:
     """Fresh parameters and optimiser state; ``step`` is an int32 array (no retrace later)."""
-    carry = ResetLSTM.initial_carry(1, network.cfg.memory)
-    params = network.init(
-        key, carry, jnp.zeros((1, 1, view_size, view_size, 3), jnp.uint8),
-        jnp.ones((1, 2), jnp.int32), jnp.ones((1, 2), bool), jnp.zeros((1, 1), jnp.int32),
-        jnp.ones((1, 1), bool),
-    )
-    state = TrainState.create(apply_fn=network.apply, params=params, tx=tx)
-    state = state.replace(step=jnp.zeros((), jnp.int32))
-    # Committed to the device like restored checkpoints are, so fresh and restored states hit
-    # the same jit cache entry.
-    return jax.device_put(state, jax.devices()[0])
+
+    def create(key):
+        carry = ResetLSTM.initial_carry(1, network.cfg.memory)
+        params = network.init(
+            key, carry, jnp.zeros((1, 1, view_size, view_size, 3), jnp.uint8),
+            jnp.ones((1, 2), jnp.int32), jnp.ones((1, 2), bool), jnp.zeros((1, 1), jnp.int32),
+            jnp.ones((1, 1), bool),
+        )
+        state = TrainState.create(apply_fn=network.apply, params=params, tx=tx)
+        return state.replace(step=jnp.zeros((), jnp.int32))
+
+    # One jitted call: eagerly, every op of the scans and of tx.init compiles on its own (15 s
+    # on a busy core). Committed to the device like restored checkpoints are, so fresh and
+    # restored states hit the same jit cache entry.
+    return jax.device_put(jax.jit(create)(key), jax.devices()[0])
 
 
 def _one_step(network, params, carry, image, tokens, mask, reset):

@@ -74,12 +74,16 @@ def match_matrix() -> np.ndarray:
 
 
 def init_dqn_state(net: PlannerNet, cfg: DQNConfig, grid_shape, key) -> DQNState:
-    params = net.init(key, jnp.zeros((1, *grid_shape), jnp.uint8), jnp.ones((1, 4), jnp.int32),
-                      jnp.ones((1, 4), bool))
     tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
-    state = DQNState.create(apply_fn=net.apply, params=params, tx=tx,
-                             target_params=jax.tree.map(jnp.copy, params))  # own buffers: both are donated
-    return jax.device_put(state.replace(step=jnp.zeros((), jnp.int32)), jax.devices()[0])
+
+    def create(key):
+        params = net.init(key, jnp.zeros((1, *grid_shape), jnp.uint8), jnp.ones((1, 4), jnp.int32),
+                          jnp.ones((1, 4), bool))
+        state = DQNState.create(apply_fn=net.apply, params=params, tx=tx,
+                                target_params=jax.tree.map(jnp.copy, params))  # own buffers: both donated
+        return state.replace(step=jnp.zeros((), jnp.int32))
+
+    return jax.device_put(jax.jit(create)(key), jax.devices()[0])  # jitted: see agent.init_train_state
 
 
 def masked(q, valid):

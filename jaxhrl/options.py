@@ -119,6 +119,7 @@ class OptionRunner:
     def step(self) -> list[OptionEnd]:
         """One primitive frame in every env (all must have a choice); the options that ended."""
         assert (self.choice >= 0).all(), "every env needs a choice before stepping"
+        self.last_choice = self.choice.copy()  # what each env ran this frame (for GIF captions)
         action, self.carry, self.key = self.skills.act(
             self.skill_params, self.carry, self.skill_obs.image, self.choice, self.reset, self.key, self.greedy)
         action = np.asarray(action)

@@ -56,6 +56,10 @@ class LLMConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PlannerTrainConfig:
+    planner: Literal["dqn", "bot", "llm", "human"] = "dqn"
+    """dqn: train the DQN planner (the method, with --teacher). bot / llm / human: no learning;
+    evaluate that planner on --eval-episodes held-out episodes and print the one-line JSON (the
+    LLM planner is asked at every decision; its options last at most --query-interval frames)."""
     run_dir: pathlib.Path = pathlib.Path("runs/planner")
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json, the label cache."""
     env: str = "BabyAI-GoToImpUnlock-v0"

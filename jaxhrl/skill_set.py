@@ -64,16 +64,24 @@ def make_skill_act(network: ActorCritic):
 
 def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
     """Load ``<skills_dir>/{goto,open,pickup,unlock}`` (train/skills.py run folders)."""
-    from jaxhrl.skill_training import load_policy  # heavy import, only when loading
+    import json
+
+    from jaxhrl.checkpoint import Checkpointer
+    from jaxhrl.skill_training import build, config_from_json  # heavy imports, only when loading
 
     skills_dir = pathlib.Path(skills_dir)
     missing = [s for s in grammar.SKILLS if not (skills_dir / s / "config.json").exists()]
     if missing:
         raise FileNotFoundError(f"no skill run folder for {', '.join(missing)} under {str(skills_dir)!r}")
-    loaded = [load_policy(skills_dir / s) for s in grammar.SKILLS]
-    configs = {(cfg.net, cfg.view) for cfg, *_ in loaded}
-    if len(configs) != 1:
+    configs = [config_from_json(json.loads((skills_dir / s / "config.json").read_text())) for s in grammar.SKILLS]
+    if len({(cfg.net, cfg.view) for cfg in configs}) != 1:
         raise ValueError("the four skills must share one network configuration and view size")
-    (net, view), = configs
-    params = jax.tree.map(lambda *leaves: jnp.stack(leaves), *[p for _, _, p, _ in loaded])
-    return SkillSet(params, net, view, make_skill_act(loaded[0][1]))
+    network, like, *_ = build(configs[0])  # one architecture: build once, restore four times
+    params = []
+    for skill in grammar.SKILLS:
+        checkpointer = Checkpointer(skills_dir / skill / "checkpoints")
+        params.append(checkpointer.restore(like)[0].params)
+        checkpointer.close()
+    # numpy, then one transfer: an eager jnp.stack per leaf compiles a kernel per leaf shape.
+    stacked = jax.device_put(jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *params))
+    return SkillSet(stacked, configs[0].net, configs[0].view, make_skill_act(network))

@@ -1,7 +1,14 @@
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
+# Tests build the same jitted functions again and again (a new jit wrapper per test compiles
+# anew); XLA's persistent cache turns the repeats into cache hits. Kept beside pytest's own cache.
+jax.config.update("jax_compilation_cache_dir", str(pathlib.Path(__file__).parents[1] / ".pytest_cache" / "jax"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
 from jaxhrl import agent
 from jaxhrl.networks import ActorCritic, NetworkConfig

@@ -17,8 +17,13 @@ TINY = [
 ]
 
 
+# The persistent XLA cache of conftest.py, for the subprocesses too (repeat compiles become hits).
+CACHE = {"JAX_COMPILATION_CACHE_DIR": str(ROOT / ".pytest_cache" / "jax"),
+         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.2"}
+
+
 def run(script, *args):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", **CACHE}
     return subprocess.run([sys.executable, str(ROOT / "train" / script), *args], capture_output=True,
                           text=True, env=env, timeout=300)
 
