@@ -57,10 +57,10 @@ def greedy_dqn(q_values, params, mask_absent: bool = True):
     from jaxhrl.rollout import trim
 
     def choose(runner, idx):
-        obs = runner.observations(idx)
+        obs = runner.observations(np.arange(runner.vec.num_envs))  # all envs: one shape, one compile
         tokens, mask = trim(obs.tokens, obs.mask)
         valid = obs.valid if mask_absent else np.ones_like(obs.valid)
-        return np.asarray(jnp.argmax(q_values(params, obs.grid, tokens, mask, valid), -1))
+        return np.asarray(jnp.argmax(q_values(params, obs.grid, tokens, mask, valid), -1))[idx]
 
     return choose
 

@@ -61,21 +61,26 @@ def evaluate_fixed_planner(cfg: PlannerTrainConfig) -> dict:
     teacher = None
     if cfg.planner == "bot":
         choose = planner_eval.bot_planner()
-    elif cfg.planner == "llm":
-        teacher = make_teacher(dataclasses.replace(cfg, teacher="llm"))
-        choose, max_option_frames = planner_eval.teacher_planner(teacher), cfg.query_interval
-    else:
-        from jaxhrl.llm_backends import HumanTeacher
-
-        teacher = HumanTeacher()
+    else:  # llm or human: asked at every decision, through the label cache in the run dir
+        cli.ensure_writable_dir(cfg.run_dir)
+        teacher = make_teacher(cfg, kind=cfg.planner)
         choose = planner_eval.teacher_planner(teacher)
+        if cfg.planner == "llm":
+            max_option_frames = cfg.query_interval
     try:
         result = planner_eval.evaluate_planner(choose, cfg.env, cfg.eval_episodes, skills, max_option_frames,
                                                cfg.gamma, max_parallel=1 if cfg.planner == "human" else 16)
     finally:
         if teacher is not None:
             teacher.close()
-    return {"env": cfg.env, "episodes": cfg.eval_episodes, "planner": cfg.planner, **result}
+    line = {"env": cfg.env, "episodes": cfg.eval_episodes, "planner": cfg.planner, **result}
+    if teacher is not None:
+        line.update({k: v for k, v in teacher.stats().items() if k in TEACHER_FIGURES})
+    return line
+
+
+TEACHER_FIGURES = ("teacher/labels", "teacher/invalid", "teacher/errors", "teacher/hit_rate",
+                   "teacher/latency_p50", "teacher/latency_p95", "teacher/prompt_tokens")
 
 
 def main(args=None) -> dict:
