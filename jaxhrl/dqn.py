@@ -28,13 +28,13 @@ NEG = -1e9  # Q of a masked choice
 class DQNConfig:
     lr: float = 3e-4
     """Adam learning rate."""
-    batch_size: int = 64
+    batch_size: int = 32
     buffer_size: int = 50_000
     """Replay capacity in options (1e6 frames are about 30-50k options)."""
     warmup: int = 500
     """Options in the buffer before the first gradient step."""
-    updates_per_option: int = 1
-    """Gradient steps per finished option (after warm-up)."""
+    updates_per_option: float = 1.0
+    """Gradient steps per finished option after warm-up (fractions accumulate: 0.5 = one per two)."""
     n_step: int = 1
     """Options combined into one transition (n-step returns over options)."""
     double_q: bool = True

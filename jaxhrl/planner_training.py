@@ -11,6 +11,7 @@ labels for the sampled states are merged as arrays (label, has-label) just befor
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import pathlib
@@ -230,6 +231,12 @@ def train(cfg: PlannerTrainConfig) -> dict:
     window = {"returns": [], "successes": [], "option_frames": [], "achieved": [], "losses": []}
     last, t_log, frames_log = {}, time.perf_counter(), frames
     next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
+    # Gradient steps run in a worker thread while the envs step (XLA releases the GIL, so both
+    # cores work). Deterministic: batches are sampled in this thread, and the updates submitted
+    # after one frame's decisions finish before the next frame's decisions, which therefore use
+    # parameters that are exactly one frame behind the transitions (DQN is off-policy anyway).
+    worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dqn-update")
+    work, credit = [], 0.0
     try:
         while frames < cfg.frames:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
@@ -237,7 +244,12 @@ def train(cfg: PlannerTrainConfig) -> dict:
             if len(idx):
                 runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent))
                 teaching.offer(runner, idx, env_frames)
+            future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus) if work else None
             ends = runner.step()
+            if future is not None:
+                state, metrics = future.result()
+                window["losses"] += metrics
+                work = []
             frames += cfg.num_envs
             env_frames += 1
             bar.update(cfg.num_envs)
@@ -252,11 +264,11 @@ def train(cfg: PlannerTrainConfig) -> dict:
                     replay.add(transition, key)
                 if replay.size < cfg.dqn.warmup:
                     continue
-                for _ in range(cfg.dqn.updates_per_option):
+                credit += cfg.dqn.updates_per_option
+                while credit >= 1.0:
+                    credit -= 1.0
                     batch, keys = replay.sample(rng, cfg.dqn.batch_size)
-                    label, has = teaching.labels(keys)
-                    state, metrics = update(state, batch, label, has, bonus_scale(cfg, frames), cfg.literal_bonus)
-                    window["losses"].append(metrics)
+                    work.append((batch, *teaching.labels(keys), bonus_scale(cfg, frames)))
                     grad_steps += 1
             if frames < next_log and frames < cfg.frames:
                 continue
@@ -275,6 +287,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
             next_log += cfg.log_interval
             t_log, frames_log = time.perf_counter(), frames
     finally:
+        worker.shutdown()
         bar.close()
         writer.close()
         checkpointer.close()
@@ -284,6 +297,14 @@ def train(cfg: PlannerTrainConfig) -> dict:
         lines = (run_dir / "metrics.jsonl").read_text().splitlines()
         last = json.loads(lines[-1]) if lines else {}
     return last
+
+
+def _apply_updates(update, state, work, literal):
+    metrics = []
+    for batch, label, has, lam in work:
+        state, m = update(state, batch, label, has, lam, literal)
+        metrics.append(m)
+    return state, metrics
 
 
 def _choose(runner, idx, q_values, params, eps, rng, mask_absent):

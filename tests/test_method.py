@@ -11,7 +11,7 @@ from jaxhrl.planner_net import PlannerNetConfig
 
 TINY = dict(env="BabyAI-GoToObj-v0", num_envs=4, log_interval=256, eval_episodes=2, progress=False,
             query_interval=16, dqn=dqn.DQNConfig(warmup=4, batch_size=8),
-            net=PlannerNetConfig(embed=8, conv=(8, 8), goal=16, word_embed=8, hidden=32))
+            net=PlannerNetConfig(embed=8, cell=8, goal=16, word_embed=8, hidden=32))
 ASKED = ("hits", "misses", "queued", "dropped", "dropped_breaker")  # moved only by observe()/ask()
 
 

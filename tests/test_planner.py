@@ -15,7 +15,7 @@ from jaxhrl.replay import NStep, ReplayBuffer
 from jaxhrl.skill_set import load_skills
 from jaxhrl.vecenv import VecEnv
 
-TINY_PLANNER = PlannerNetConfig(embed=8, conv=(8, 8), goal=16, word_embed=8, hidden=32)
+TINY_PLANNER = PlannerNetConfig(embed=8, cell=8, goal=16, word_embed=8, hidden=32)
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +165,7 @@ def test_match_matrix():
 
 @pytest.mark.parametrize("size", [(8, 8), (22, 22), (13, 7)])
 def test_planner_net_takes_any_grid_size(size):
-    net = PlannerNet(TINY_PLANNER)
+    net = PlannerNet(PlannerNetConfig(embed=8, cell=8, conv=(4,), goal=16, word_embed=8, hidden=32))
     state = dqn.init_dqn_state(net, dqn.DQNConfig(), (*size, 6), jax.random.key(0))
     q = jax.jit(net.apply)(state.params, jnp.zeros((3, *size, 6), jnp.uint8), jnp.ones((3, 5), jnp.int32),
                            jnp.ones((3, 5), bool))

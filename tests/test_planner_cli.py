@@ -12,7 +12,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "train"))
 TINY = [
     "--env", "BabyAI-GoToObj-v0", "--num-envs", "4", "--log-interval", "256", "--eval-episodes", "2",
-    "--no-progress", "--dqn.warmup", "4", "--dqn.batch-size", "8", "--net.embed", "8", "--net.conv", "8", "8",
+    "--no-progress", "--dqn.warmup", "4", "--dqn.batch-size", "8", "--net.embed", "8", "--net.cell", "8",
     "--net.hidden", "32", "--net.goal", "16", "--net.word-embed", "8",
 ]
 

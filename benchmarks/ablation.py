@@ -1,0 +1,151 @@
+"""The method's ablation: the DQN planner taught by nobody, the LLM and the BabyAI bot, several
+seeds each, the same frame budget; success-rate and return curves in one PNG and a markdown table.
+
+Example: python benchmarks/ablation.py --frames 1000000 --seeds 1 2 3 --jobs 2
+Each (teacher, seed) is a train/planner.py run folder under --run-root; a finished run is not run
+again and a killed one resumes, so the command can simply be repeated. The last line is one JSON
+object of all figures.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import tqdm
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from jaxhrl import cli  # noqa: E402
+
+PAPER = {"none": "pure DQN ~0.11", "llm": "LLM+DQN ~0.13-0.17", "bot": "-"}  # return at 1e6 frames
+
+
+@dataclasses.dataclass(frozen=True)
+class AblationConfig:
+    env: str = "BabyAI-GoToImpUnlock-v0"
+    teachers: tuple[str, ...] = ("none", "llm", "bot")
+    seeds: tuple[int, ...] = (1, 2, 3)
+    frames: int = 1_000_000
+    """Frame budget of every run."""
+    log_interval: int = 50_000
+    eval_episodes: int = 32
+    run_root: pathlib.Path = pathlib.Path("runs/ablation")
+    jobs: int = 2
+    """Runs at once (each then gets one XLA thread)."""
+    extra: tuple[str, ...] = ()
+    """Further train/planner.py flags for every run, e.g. --extra=--bonus --extra=0.3."""
+
+
+def _last(run_dir: pathlib.Path) -> dict:
+    path = run_dir / "metrics.jsonl"
+    lines = path.read_text().splitlines() if path.exists() else []
+    return json.loads(lines[-1]) if lines else {}
+
+
+def _run(cfg: AblationConfig, teacher: str, seed: int) -> pathlib.Path:
+    run_dir = cfg.run_root / f"{teacher}-s{seed}"
+    if _last(run_dir).get("frames", 0) >= cfg.frames:
+        return run_dir
+    env = dict(os.environ)
+    if cfg.jobs > 1:
+        env["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    args = [sys.executable, str(ROOT / "train" / "planner.py"), "--env", cfg.env, "--teacher", teacher,
+            "--seed", str(seed), "--frames", str(cfg.frames), "--log-interval", str(cfg.log_interval),
+            "--eval-episodes", str(cfg.eval_episodes), "--run-dir", str(run_dir), "--resume", "--no-progress",
+            *cfg.extra]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "stdout.log", "a") as log:
+        subprocess.run(args, stdout=log, stderr=subprocess.STDOUT, env=env, check=True)
+    return run_dir
+
+
+def summarise(cfg: AblationConfig) -> dict:
+    out = {}
+    for teacher in cfg.teachers:
+        runs = [[json.loads(ln) for ln in (cfg.run_root / f"{teacher}-s{s}" / "metrics.jsonl").read_text().splitlines()]
+                for s in cfg.seeds]
+        final = [r[-1] for r in runs]
+        figure = lambda key: [f.get(key) for f in final]  # noqa: E731
+        out[teacher] = {
+            "seeds": list(cfg.seeds), "frames": final[0]["frames"],
+            "success_rate": figure("eval/success_rate"), "return_mean": figure("eval/return_mean"),
+            "success_rate_mean": float(np.mean(figure("eval/success_rate"))),
+            "success_rate_std": float(np.std(figure("eval/success_rate"))),
+            "return_mean_mean": float(np.mean(figure("eval/return_mean"))),
+            "return_mean_std": float(np.std(figure("eval/return_mean"))),
+            "fps_mean": float(np.mean([np.mean([ln["fps"] for ln in r]) for r in runs])),
+            "label_fraction": [f.get("teacher/label_fraction") for f in final],
+            "labels": [f.get("teacher/labels") for f in final],
+            "curves": {"frames": [ln["frames"] for ln in runs[0]],
+                       "success_rate": [[ln["eval/success_rate"] for ln in r] for r in runs],
+                       "return_mean": [[ln["eval/return_mean"] for ln in r] for r in runs]},
+        }
+    return out
+
+
+def plot(summary: dict, path: pathlib.Path, env: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for teacher, s in summary.items():
+        frames = np.array(s["curves"]["frames"])
+        for ax, key in zip(axes, ("success_rate", "return_mean")):
+            curves = np.array([c[: len(frames)] for c in s["curves"][key]], float)
+            mean = curves.mean(0)
+            ax.plot(frames, mean, label=f"teacher {teacher}")
+            ax.fill_between(frames, curves.min(0), curves.max(0), alpha=0.2)
+    for ax, title in zip(axes, ("held-out success rate", "held-out return")):
+        ax.set_xlabel("frames")
+        ax.set_title(f"{env}: {title}")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def table(summary: dict) -> str:
+    rows = ["| teacher | seeds | frames | success (mean ± std) | return (mean ± std) | paper (return) | fps | labels |",
+            "|---|---|---|---|---|---|---|---|"]
+    for teacher, s in summary.items():
+        labels = "-" if s["labels"][0] is None else "/".join(str(int(x)) for x in s["labels"])
+        rows.append(f"| {teacher} | {len(s['seeds'])} | {s['frames']:,} | {s['success_rate_mean']:.3f} ± "
+                    f"{s['success_rate_std']:.3f} | {s['return_mean_mean']:.3f} ± {s['return_mean_std']:.3f} | "
+                    f"{PAPER.get(teacher, '-')} | {s['fps_mean']:.0f} | {labels} |")
+    return "\n".join(rows) + "\n"
+
+
+def main(args=None) -> dict:
+    cfg = cli.parse(AblationConfig, args, description=__doc__)
+    if cfg.frames <= 0 or cfg.jobs <= 0 or not cfg.seeds:
+        cli.fail("--frames and --jobs must be positive and --seeds non-empty")
+    if not set(cfg.teachers) <= {"none", "llm", "bot"}:
+        cli.fail(f"--teachers must be among none, llm, bot; got {' '.join(cfg.teachers)}")
+    cfg.run_root.mkdir(parents=True, exist_ok=True)
+    jobs = [(t, s) for s in cfg.seeds for t in cfg.teachers]
+    with concurrent.futures.ThreadPoolExecutor(cfg.jobs) as pool:
+        futures = [pool.submit(_run, cfg, t, s) for t, s in jobs]
+        for future in tqdm.tqdm(concurrent.futures.as_completed(futures), total=len(futures), desc="runs"):
+            future.result()
+    summary = summarise(cfg)
+    plot(summary, cfg.run_root / "ablation.png", cfg.env)
+    (cfg.run_root / "ablation.md").write_text(table(summary))
+    print(table(summary))
+    figures = {t: {k: v for k, v in s.items() if k != "curves"} for t, s in summary.items()}
+    (cfg.run_root / "results.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps({"env": cfg.env, **figures}))
+    return figures
+
+
+if __name__ == "__main__":
+    main()
