@@ -30,7 +30,7 @@ from jaxhrl import envs, grammar
 from jaxhrl.commanded import BotTimeout, achievable_goals, time_limit
 from jaxhrl.teacher import lookup_in
 
-BOT_TIME_LIMIT = 0.5  # seconds per decision; a normal replan takes a few milliseconds
+BOT_TIME_LIMIT = 2.0  # seconds per decision: a replan takes ~20 ms, 10x more on a crowded CPU
 
 
 def _target(bot, subgoal):

@@ -60,3 +60,18 @@ def ensure_writable_dir(path) -> list[pathlib.Path]:
                 p.rmdir()
         raise UsageError(f"run dir {str(path)!r} is not writable: {err.strerror or err}") from None
     return created
+
+
+def check_eval_args(run_dir, episodes: int, env: str | None, kind: str) -> None:
+    """The checks every evaluation command makes before loading anything (fails with exit 2)."""
+    from jaxhrl import envs
+
+    if episodes <= 0:
+        fail(f"--episodes must be positive, got {episodes}")
+    if not (pathlib.Path(run_dir) / "config.json").exists():
+        fail(f"{str(run_dir)!r} is not a {kind} run dir (no config.json)")
+    if env is not None:
+        try:
+            envs.check_env_id(env)
+        except ValueError as err:
+            fail(str(err))

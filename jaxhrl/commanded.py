@@ -32,6 +32,9 @@ def time_limit(seconds: float):
     """Raise BotTimeout if the body runs longer than ``seconds`` (SIGALRM: main thread only)."""
 
     def handler(signum, frame):
+        # Re-armed before raising: if the exception lands somewhere that swallows it (a GC or
+        # __del__ callback prints "Exception ignored" and carries on), it fires again shortly.
+        signal.setitimer(signal.ITIMER_REAL, 0.05)
         raise BotTimeout
 
     old = signal.signal(signal.SIGALRM, handler)

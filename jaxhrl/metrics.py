@@ -31,3 +31,10 @@ class MetricsWriter:
     def close(self) -> None:
         self._file.close()
         self._tb.close()
+
+
+def last_line(run_dir) -> dict:
+    """The last metrics line of a run (a resumed run that was already finished reports it)."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    lines = path.read_text().splitlines() if path.exists() else []
+    return json.loads(lines[-1]) if lines else {}

@@ -24,7 +24,7 @@ import tqdm
 
 from jaxhrl import dqn, envs
 from jaxhrl.checkpoint import Checkpointer
-from jaxhrl.metrics import MetricsWriter
+from jaxhrl.metrics import MetricsWriter, last_line
 from jaxhrl.options import OptionRunner
 from jaxhrl.planner_eval import evaluate_planner, greedy_dqn
 from jaxhrl.planner_net import PlannerNet, PlannerNetConfig
@@ -293,10 +293,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
         checkpointer.close()
         if teaching.teacher is not None:
             teaching.teacher.close()
-    if not last and (run_dir / "metrics.jsonl").exists():  # resumed a finished run
-        lines = (run_dir / "metrics.jsonl").read_text().splitlines()
-        last = json.loads(lines[-1]) if lines else {}
-    return last
+    return last or last_line(run_dir)  # nothing done: a resumed, finished run reports its last line
 
 
 def _apply_updates(update, state, work, literal):

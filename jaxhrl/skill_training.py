@@ -17,7 +17,7 @@ from jaxhrl import agent, envs, learners, levels
 from jaxhrl.checkpoint import Checkpointer
 from jaxhrl.curriculum import Curriculum, CurriculumConfig
 from jaxhrl.evaluation import evaluate
-from jaxhrl.metrics import MetricsWriter
+from jaxhrl.metrics import MetricsWriter, last_line
 from jaxhrl.networks import ActorCritic, NetworkConfig
 from jaxhrl.pipeline import training_steps
 from jaxhrl.rollout import RolloutCollector
@@ -179,10 +179,7 @@ def train(cfg: SkillTrainConfig) -> dict:
         bar.close()
         writer.close()
         checkpointer.close()
-    if not last and (run_dir / "metrics.jsonl").exists():  # resumed a finished run: nothing to do
-        lines = (run_dir / "metrics.jsonl").read_text().splitlines()
-        last = json.loads(lines[-1]) if lines else {}
-    return last
+    return last or last_line(run_dir)  # nothing done: a resumed, finished run reports its last line
 
 
 def load_policy(run_dir):

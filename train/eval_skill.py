@@ -12,7 +12,7 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # runnable from a checkout
 
-from jaxhrl import cli, envs  # noqa: E402
+from jaxhrl import cli  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,15 +29,7 @@ class EvalConfig:
 
 def main(args=None) -> dict:
     cfg = cli.parse(EvalConfig, args, description=__doc__)
-    if cfg.episodes <= 0:
-        cli.fail(f"--episodes must be positive, got {cfg.episodes}")
-    if not (cfg.run_dir / "config.json").exists():
-        cli.fail(f"{str(cfg.run_dir)!r} is not a run dir (no config.json)")
-    if cfg.env is not None:
-        try:
-            envs.check_env_id(cfg.env)
-        except ValueError as err:
-            cli.fail(str(err))
+    cli.check_eval_args(cfg.run_dir, cfg.episodes, cfg.env, "skill")
     from jaxhrl.evaluation import evaluate
     from jaxhrl.skill_training import load_policy
 
