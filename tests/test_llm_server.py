@@ -6,13 +6,10 @@ import contextlib
 import http.server
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-import urllib.request
 
 import numpy as np
 import pytest
@@ -20,14 +17,9 @@ import pytest
 from jaxhrl import grammar, prompt
 from jaxhrl.envs import make_env, quiet_reset
 from jaxhrl.label_cache import CacheConfig, LLMTeacher, stats_of, make_llm_teacher
-from jaxhrl.llm_backends import (BackendError, BackendTimeout, OpenAIBackend, RateLimited,
-                                 smollm2_path)
+from jaxhrl.llm_backends import BackendError, BackendTimeout, OpenAIBackend, RateLimited
+from jaxhrl.llm_server import local_llama_server
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def level_states(env_id, seeds):
@@ -192,32 +184,11 @@ def test_a_second_run_reuses_labels_whatever_the_server_address(fault_server, tm
 
 @pytest.fixture(scope="module")
 def llama_server():
-    port = free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "llama_cpp.server", "--model", smollm2_path(), "--host", "127.0.0.1",
-         "--port", str(port), "--n_threads", "1", "--n_threads_batch", "1", "--n_ctx", "4096",
-         "--model_alias", "planner"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}/v1"
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            with urllib.request.urlopen(f"{url}/models", timeout=2) as r:
-                if r.status == 200:
-                    break
-        except OSError:
-            pass
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"llama_cpp.server did not start (rc {proc.poll()})")
-        time.sleep(0.2)
-    yield url
-    proc.send_signal(signal.SIGINT)
     try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        with local_llama_server() as url:
+            yield url
+    except RuntimeError as err:
+        pytest.fail(str(err))
 
 
 @pytest.mark.slow
