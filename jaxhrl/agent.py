@@ -28,13 +28,16 @@ class Rollout(NamedTuple):
     last_value: jax.Array  # [N] float32, V_old(o_T) for bootstrapping the last step
 
 
-def init_train_state(network: ActorCritic, tx, view_size: int, key) -> TrainState:
-    """Fresh parameters and optimiser state; ``step`` is an int32 array (no retrace later)."""
+def init_train_state(network: ActorCritic, tx, view_size: int | tuple[int, int], key) -> TrainState:
+    """Fresh parameters and optimiser state; ``step`` is an int32 array (no retrace later).
+
+    ``view_size``: the image's side, or its (width, height) (a full grid need not be square)."""
+    width, height = (view_size, view_size) if isinstance(view_size, int) else view_size
 
     def create(key):
         carry = ResetLSTM.initial_carry(1, network.cfg.memory)
         params = network.init(
-            key, carry, jnp.zeros((1, 1, view_size, view_size, 3), jnp.uint8),
+            key, carry, jnp.zeros((1, 1, width, height, 3), jnp.uint8),
             jnp.ones((1, 2), jnp.int32), jnp.ones((1, 2), bool), jnp.zeros((1, 1), jnp.int32),
             jnp.ones((1, 1), bool),
         )

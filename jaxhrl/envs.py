@@ -23,6 +23,7 @@ from jaxhrl import fast_reset, levels, vocab  # noqa: F401  (levels registers th
 # sets of generated levels never share a seed.
 EVAL_SEED_BASE = 2**31
 FULL_GRID_CHANNELS = 6
+AGENT_CELL = (10, 0)  # minigrid's OBJECT_TO_IDX["agent"], COLOR_TO_IDX["red"]: FullyObsWrapper's agent cell
 
 
 class SkillObs(NamedTuple):
@@ -105,3 +106,17 @@ def full_grid(env, encoded: np.ndarray | None = None) -> np.ndarray:
         out[x, y, 4:6] = env.carrying.encode()[:2]
     return out
 
+
+
+def full_image(env, encoded: np.ndarray | None = None) -> np.ndarray:
+    """The flat baselines' observation, uint8 [W, H, 3], equal to minigrid's ``FullyObsWrapper``:
+    ``grid.encode()`` with the agent's cell overwritten by (agent, red, direction 0..3).
+
+    Lossy where `full_grid` is not (the cell under the agent, what it carries), as in the paper.
+    ``encoded``: ``grid.encode()`` if the caller has it already (the fast path's cache).
+    """
+    env = env.unwrapped
+    out = fast_reset.encode_grid(env.grid) if encoded is None else encoded.copy()
+    x, y = env.agent_pos
+    out[x, y] = (*AGENT_CELL, env.agent_dir)
+    return out

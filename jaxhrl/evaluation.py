@@ -13,14 +13,16 @@ from jaxhrl.vecenv import VecEnv
 
 
 def evaluate(act, params, env_id: str, episodes: int, memory: int, view_size: int = 11,
-             greedy: bool = False, key=None, max_parallel: int = 64, fast: bool = True) -> dict:
+             greedy: bool = False, key=None, max_parallel: int = 64, fast: bool = True,
+             obs: str = "view") -> dict:
     """Run episodes with seeds ``eval_seed(0 .. episodes-1)``; every run sees the same levels.
 
     Env k plays episodes k, k + E, k + 2E, ... (E parallel envs), so the result does not depend on
-    which env finishes first. Returns success_rate, return_mean, length_mean.
+    which env finishes first. ``obs``: the policy's observation, as `VecEnv`'s. Returns
+    success_rate, return_mean, length_mean.
     """
     width = min(episodes, max_parallel)
-    vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), view_size, fast=fast)
+    vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), view_size, fast=fast, obs=obs)
     obs = vec.reset()
     carry = ResetLSTM.initial_carry(width, memory)
     reset = np.ones(width, bool)

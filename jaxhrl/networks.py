@@ -45,6 +45,9 @@ class NetworkConfig:
     """Goal GRU units."""
     head: int = 64
     """Hidden units of the actor and critic heads."""
+    state_ids: int = NUM_STATE_IDS
+    """Ids of the state channel: 3 in minigrid's encoding; the full observation (FullyObsWrapper
+    style, `envs.full_image`) writes the agent's direction 0..3 there, so it needs 4."""
 
 
 class Conv2x2(nn.Module):
@@ -76,7 +79,7 @@ class ImageEncoder(nn.Module):
     def __call__(self, image):
         image = image.astype(jnp.int32)
         e = self.cfg.id_embed
-        sizes = {"object": NUM_OBJECT_IDS, "color": NUM_COLOR_IDS, "state": NUM_STATE_IDS}
+        sizes = {"object": NUM_OBJECT_IDS, "color": NUM_COLOR_IDS, "state": self.cfg.state_ids}
         if e:
             parts = [nn.Embed(n, e, name=name)(image[..., c]) for c, (name, n) in enumerate(sizes.items())]
         else:

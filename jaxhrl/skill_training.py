@@ -24,12 +24,14 @@ from jaxhrl.rollout import RolloutCollector
 from jaxhrl.vecenv import VecEnv
 
 SKILLS = ("goto", "open", "pickup", "unlock")
+FLAT = "flat"  # the "skill" name of a flat baseline run (train/flat.py): one policy for the whole level
 
 
 @dataclasses.dataclass(frozen=True)
 class SkillTrainConfig:
-    skill: Literal["goto", "open", "pickup", "unlock"]
-    """Which skill this run trains (names the checkpoint; the planner looks skills up by it)."""
+    skill: Literal["goto", "open", "pickup", "unlock", "flat"]
+    """Which skill this run trains (names the checkpoint; the planner looks skills up by it);
+    "flat": a flat baseline policy for the whole level (needs --env; see train/flat.py)."""
     run_dir: pathlib.Path
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json."""
     env: str | None = None
@@ -43,6 +45,9 @@ class SkillTrainConfig:
     """Learner: recurrent PPO (Adam) or A2C (RMSprop)."""
     view: int = 11
     """Side of the egocentric partial view (odd)."""
+    obs: Literal["view", "full"] = "view"
+    """What the policy sees: the egocentric view, or the full grid [W, H, 3] in minigrid's
+    FullyObsWrapper style (the paper's flat baselines; needs --env)."""
     log_interval: int = 25_600
     """Frames between log lines; each line comes with an evaluation and a checkpoint."""
     eval_episodes: int = 100
@@ -84,14 +89,29 @@ def config_from_json(data: dict) -> SkillTrainConfig:
     return SkillTrainConfig(**data)
 
 
+def network_config(cfg: SkillTrainConfig) -> NetworkConfig:
+    """cfg.net, with the 4 state ids the full observation's agent cell (direction 0..3) needs."""
+    if cfg.obs == "full":
+        return dataclasses.replace(cfg.net, state_ids=max(cfg.net.state_ids, 4))
+    return cfg.net
+
+
+def image_shape(cfg: SkillTrainConfig) -> tuple[int, int]:
+    """(width, height) of the policy's image: the view, or the level's grid for the full observation."""
+    if cfg.obs == "full":
+        env = envs.make_env(cfg.env, cfg.view)
+        return env.width, env.height
+    return cfg.view, cfg.view
+
+
 def build(cfg: SkillTrainConfig):
     """Network, jitted functions and a fresh train state for ``cfg``."""
-    network = ActorCritic(cfg.net)
+    network = ActorCritic(network_config(cfg))
     if cfg.algo == "ppo":
         tx, update = learners.make_ppo_optimizer(cfg.ppo), learners.make_ppo_update(cfg.ppo)
     else:
         tx, update = learners.make_a2c_optimizer(cfg.a2c), learners.make_a2c_update(cfg.a2c)
-    state = agent.init_train_state(network, tx, cfg.view, jax.random.key(cfg.seed))
+    state = agent.init_train_state(network, tx, image_shape(cfg), jax.random.key(cfg.seed))
     return network, state, update, agent.make_act(network), agent.make_value(network)
 
 
@@ -127,7 +147,7 @@ def train(cfg: SkillTrainConfig) -> dict:
     def start(env_id: str, state, updates: int):
         stream = zlib.crc32(env_id.encode())
         vec = VecEnv(env_id, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e, stream), cfg.view,
-                     episodes=episodes.get(env_id), fast=cfg.fast_obs)
+                     episodes=episodes.get(env_id), fast=cfg.fast_obs, obs=cfg.obs)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
                                      cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates))
         steps = training_steps(state, collector, update,
@@ -158,7 +178,7 @@ def train(cfg: SkillTrainConfig) -> dict:
             last.update({f"loss/{k}": float(np.mean(v)) for k, v in
                          jax.tree.map(lambda *x: np.stack(x), *jax.device_get(update_metrics)).items()})
             ev = evaluate(act, state.params, env_id, cfg.eval_episodes, cfg.net.memory, cfg.view,
-                          greedy=cfg.eval_greedy, fast=cfg.fast_obs)
+                          greedy=cfg.eval_greedy, fast=cfg.fast_obs, obs=cfg.obs)
             last.update({f"eval/{k}": v for k, v in ev.items()})
             episodes[env_id] = vec.episodes.tolist()
             if curriculum:

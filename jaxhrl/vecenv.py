@@ -35,8 +35,12 @@ class VecEnv:
     """
 
     def __init__(self, env_id: str, num_envs: int, seed_fn, view_size: int = 11, episodes=None,
-                 fast: bool = True, keep_final_grids: bool = False):
+                 fast: bool = True, keep_final_grids: bool = False, obs: str = "view"):
+        if obs not in ("view", "full"):
+            raise ValueError(f"obs must be 'view' or 'full', got {obs!r}")
         self.envs = [envs.make_env(env_id, view_size) for _ in range(num_envs)]
+        # obs "full": images are `envs.full_image` (FullyObsWrapper style, [W, H, 3]) instead of views.
+        self.obs = obs
         self.seed_fn = seed_fn
         # episodes[i] counts the episodes env i has started: with seed_fn it fixes the next level.
         self.episodes = np.zeros(num_envs, np.int64) if episodes is None else np.array(episodes)
@@ -49,7 +53,8 @@ class VecEnv:
             for env in self.envs:  # an instance attribute: minigrid's step/reset call self.gen_obs()
                 env.gen_obs = _no_image_obs.__get__(env)
                 fast_reset.install(env)
-        self._image = np.zeros((num_envs, view_size, view_size, 3), np.uint8)
+        shape = (self.envs[0].width, self.envs[0].height) if obs == "full" else (view_size, view_size)
+        self._image = np.zeros((num_envs, *shape, 3), np.uint8)
         self._tokens = np.zeros((num_envs, vocab.MAX_MISSION_LEN), np.int32)
         self._mask = np.zeros((num_envs, vocab.MAX_MISSION_LEN), bool)
         # With keep_final_grids, `step` leaves the full grid of every env whose episode just ended
@@ -84,9 +89,9 @@ class VecEnv:
             obs = self._reset_one(i)
             self._set_mission(i, obs["mission"])
             if not self.fast:
-                self._image[i] = obs["image"]
+                self._image[i] = self._slow_image(i, obs)
         if self.fast:
-            self._image[:] = self.cache.views()
+            self._image[:] = self._fast_images()
         return self._snapshot()
 
     def step(self, actions: np.ndarray) -> StepResult:
@@ -106,10 +111,10 @@ class VecEnv:
         episode_return, episode_length = self._return.copy(), self._length.copy()
         self._return[ended], self._length[ended] = 0.0, 0
         if self.fast:
-            self._image[:] = self.cache.views()
+            self._image[:] = self._fast_images()
         else:
             for i in range(n):
-                self._image[i] = last_obs[i]["image"]
+                self._image[i] = self._slow_image(i, last_obs[i])
         final = self._snapshot() if len(ended) else None  # the ended episodes' last frames
         if self.keep_final_grids:
             self.final_grids = {int(i): self.full_grid(i) for i in ended}
@@ -117,12 +122,21 @@ class VecEnv:
             obs = self._reset_one(i)
             self._set_mission(i, obs["mission"])
             if not self.fast:
-                self._image[i] = obs["image"]
+                self._image[i] = self._slow_image(i, obs)
         if self.fast and len(ended):
-            self._image[ended] = self.cache.views(ended)
+            self._image[ended] = self._fast_images(ended)
         obs = self._snapshot()
         return StepResult(obs, reward, terminated, truncated, obs if final is None else final,
                           episode_return, episode_length)
+
+    def _slow_image(self, i: int, obs: dict) -> np.ndarray:
+        return envs.full_image(self.envs[i]) if self.obs == "full" else obs["image"]
+
+    def _fast_images(self, index=None) -> np.ndarray:
+        if self.obs == "view":
+            return self.cache.views(index)
+        index = range(self.num_envs) if index is None else index
+        return np.stack([envs.full_image(self.envs[i], self.cache.full_grid(i)) for i in index])
 
     def full_grid(self, i: int) -> np.ndarray:
         """Full observation of env i, as `envs.full_grid` (from the cache on the fast path)."""

@@ -38,7 +38,8 @@ def main(args=None) -> dict:
     except FileNotFoundError:
         cli.fail(f"{str(cfg.run_dir)!r} has no checkpoint yet")
     env_id = cfg.env or train_cfg.env
-    result = evaluate(act, params, env_id, cfg.episodes, train_cfg.net.memory, train_cfg.view, cfg.greedy)
+    result = evaluate(act, params, env_id, cfg.episodes, train_cfg.net.memory, train_cfg.view, cfg.greedy,
+                      obs=train_cfg.obs)
     line = {"env": env_id, "episodes": cfg.episodes, **result}
     print(json.dumps(line))
     return line

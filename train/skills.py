@@ -26,6 +26,8 @@ def validate(cfg: SkillTrainConfig) -> SkillTrainConfig:
                            "progress": cfg.progress})
     elif not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()):
         raise cli.UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
+    if cfg.env is None and (cfg.skill == "flat" or cfg.obs == "full"):
+        raise cli.UsageError("--skill flat and --obs full need --env (a curriculum changes the grid size)")
     if cfg.env is not None:  # without --env the skill's curriculum picks the levels
         try:
             envs.check_env_id(cfg.env)
