@@ -9,12 +9,9 @@ object of all figures.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
-import os
 import pathlib
-import subprocess
 import sys
 
 import numpy as np
@@ -23,7 +20,7 @@ import tqdm
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from jaxhrl import cli  # noqa: E402
+from jaxhrl import cli, experiments  # noqa: E402
 
 PAPER = {"none": "pure DQN ~0.11", "llm": "LLM+DQN ~0.13-0.17", "bot": "-"}  # return at 1e6 frames
 
@@ -44,27 +41,12 @@ class AblationConfig:
     """Further train/planner.py flags for every run, e.g. --extra=--bonus --extra=0.3."""
 
 
-def _last(run_dir: pathlib.Path) -> dict:
-    path = run_dir / "metrics.jsonl"
-    lines = path.read_text().splitlines() if path.exists() else []
-    return json.loads(lines[-1]) if lines else {}
-
-
-def _run(cfg: AblationConfig, teacher: str, seed: int) -> pathlib.Path:
-    run_dir = cfg.run_root / f"{teacher}-s{seed}"
-    if _last(run_dir).get("frames", 0) >= cfg.frames:
-        return run_dir
-    env = dict(os.environ)
-    if cfg.jobs > 1:
-        env["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-    args = [sys.executable, str(ROOT / "train" / "planner.py"), "--env", cfg.env, "--teacher", teacher,
-            "--seed", str(seed), "--frames", str(cfg.frames), "--log-interval", str(cfg.log_interval),
-            "--eval-episodes", str(cfg.eval_episodes), "--run-dir", str(run_dir), "--resume", "--no-progress",
-            *cfg.extra]
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir / "stdout.log", "a") as log:
-        subprocess.run(args, stdout=log, stderr=subprocess.STDOUT, env=env, check=True)
-    return run_dir
+def _job(cfg: AblationConfig, teacher: str, seed: int) -> experiments.Job:
+    args = ("--env", cfg.env, "--teacher", teacher, "--seed", str(seed), "--frames", str(cfg.frames),
+            "--log-interval", str(cfg.log_interval), "--eval-episodes", str(cfg.eval_episodes), "--resume",
+            "--no-progress", *cfg.extra)
+    env = tuple(experiments.SINGLE_THREAD.items()) if cfg.jobs > 1 else ()
+    return experiments.Job(cfg.run_root / f"{teacher}-s{seed}", "train/planner.py", args, cfg.frames, env)
 
 
 def summarise(cfg: AblationConfig) -> dict:
@@ -132,11 +114,10 @@ def main(args=None) -> dict:
     if not set(cfg.teachers) <= {"none", "llm", "bot"}:
         cli.fail(f"--teachers must be among none, llm, bot; got {' '.join(cfg.teachers)}")
     cfg.run_root.mkdir(parents=True, exist_ok=True)
-    jobs = [(t, s) for s in cfg.seeds for t in cfg.teachers]
-    with concurrent.futures.ThreadPoolExecutor(cfg.jobs) as pool:
-        futures = [pool.submit(_run, cfg, t, s) for t, s in jobs]
-        for future in tqdm.tqdm(concurrent.futures.as_completed(futures), total=len(futures), desc="runs"):
-            future.result()
+    jobs = [_job(cfg, t, s) for s in cfg.seeds for t in cfg.teachers]
+    with tqdm.tqdm(total=len(jobs), desc="runs") as bar:
+        bar.update(sum(experiments.finished(j) for j in jobs))
+        experiments.run_local(jobs, cfg.jobs, on_done=lambda job: bar.update(1))
     summary = summarise(cfg)
     plot(summary, cfg.run_root / "ablation.png", cfg.env)
     (cfg.run_root / "ablation.md").write_text(table(summary))
