@@ -205,10 +205,12 @@ def plot(level_summary: dict, path: pathlib.Path, level: str) -> None:
                 continue
             frames = np.array(s["curves"]["frames"])
             curves = np.array(s["curves"][key], float)
-            ax.plot(frames, curves.mean(0), color=colour, label=f"{method} ({len(s['seeds'])} seeds)")
+            ax.plot(frames, curves.mean(0), color=colour, marker="o", markersize=3,
+                    label=f"{method} ({len(s['seeds'])} seed{'s' * (len(s['seeds']) > 1)})")
             ax.fill_between(frames, curves.min(0), curves.max(0), color=colour, alpha=0.2)
     for ax, title in zip(axes, ("held-out success rate (greedy)", "held-out return (greedy)")):
         ax.set_xlabel("frames")
+        ax.set_ylim(-0.02, 1.02)  # success rates and BabyAI returns both lie in [0, 1]
         ax.set_title(f"{level}: {title}", fontsize=9)
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
