@@ -89,6 +89,7 @@ def plot(summary: dict, path: pathlib.Path, env: str) -> None:
             ax.fill_between(frames, curves.min(0), curves.max(0), alpha=0.2)
     for ax, title in zip(axes, ("held-out success rate", "held-out return")):
         ax.set_xlabel("frames")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.set_title(f"{env}: {title}")
         ax.grid(alpha=0.3)
     axes[0].legend()
