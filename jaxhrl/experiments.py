@@ -106,16 +106,21 @@ def unpack(archive: bytes, run_dir) -> None:
     tmp.rename(run_dir)
 
 
-def _remote_run(job: Job, archive: bytes | None) -> bytes:
-    """A Ray task: unpack the run folder, run the job in it, send the folder back."""
+def _remote_run(job: Job, archive: bytes | None) -> tuple[bytes, str | None]:
+    """A Ray task: unpack the run folder, run the job in it, send the folder back with the error
+    (None on success), so a failed run's stdout.log and checkpoints come back too."""
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = pathlib.Path(tmp) / "run"
         if archive is not None:
             unpack(archive, run_dir)
         # With the code shipped as the job's working_dir the task starts inside that copy.
         root = pathlib.Path.cwd() if (pathlib.Path.cwd() / job.script).exists() else ROOT
-        execute(job, run_dir, root)
-        return pack(run_dir)
+        try:
+            execute(job, run_dir, root)
+            error = None
+        except RuntimeError as err:
+            error = str(err)
+        return pack(run_dir), error
 
 
 def run_local(jobs: list[Job], workers: int, on_done=None) -> None:
@@ -149,7 +154,10 @@ def run_ray(jobs: list[Job], address: str, ship_code: bool = True, on_done=None)
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
             job = refs.pop(done[0])
-            unpack(ray.get(done[0]), job.run_dir)
+            archive, error = ray.get(done[0])
+            unpack(archive, job.run_dir)
+            if error:
+                raise RuntimeError(f"{job.name}: failed on the cluster (see {job.run_dir / 'stdout.log'})")
             if on_done:
                 on_done(job)
     finally:

@@ -103,3 +103,27 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle)
                          capture_output=True, text=True, env=ENV, timeout=60)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and needle in out.stderr, out.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_finished_and_run_folder_archives(tmp_path):
+    """What resumption and Ray transport rest on: a run is finished only at its frame budget (or,
+    evaluation-only, with its result.json); a folder survives pack/unpack and replaces the old one."""
+    from jaxhrl import experiments
+
+    run = tmp_path / "run"
+    job = experiments.Job(run, "train/flat.py", (), frames=512)
+    assert not experiments.finished(job)
+    run.mkdir()
+    (run / "metrics.jsonl").write_text('{"frames": 256}\n')
+    assert not experiments.finished(job)  # killed half-way: runs again (and resumes)
+    (run / "metrics.jsonl").write_text('{"frames": 256}\n{"frames": 640}\n')
+    assert experiments.finished(job)
+    assert not experiments.finished(experiments.Job(run, "train/planner.py", (), frames=None))
+    (run / "checkpoints" / "4").mkdir(parents=True)
+    (run / "checkpoints" / "4" / "state").write_bytes(b"\0\1\2")
+    archive = experiments.pack(run)
+    (run / "stale").write_text("replaced by the archive")
+    experiments.unpack(archive, run)
+    assert sorted(p.relative_to(run).as_posix() for p in run.rglob("*")) == [
+        "checkpoints", "checkpoints/4", "checkpoints/4/state", "metrics.jsonl"]
+    assert experiments.pack(tmp_path / "none") is None
