@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import shlex
 import sys
 
 import numpy as np
@@ -37,14 +38,14 @@ class AblationConfig:
     run_root: pathlib.Path = pathlib.Path("runs/ablation")
     jobs: int = 2
     """Runs at once (each then gets one XLA thread)."""
-    extra: tuple[str, ...] = ()
-    """Further train/planner.py flags for every run, e.g. --extra=--bonus --extra=0.3."""
+    extra: str = ""
+    """Further train/planner.py flags for every run, as one string, e.g. --extra="--bonus 0.3"."""
 
 
 def _job(cfg: AblationConfig, teacher: str, seed: int) -> experiments.Job:
     args = ("--env", cfg.env, "--teacher", teacher, "--seed", str(seed), "--frames", str(cfg.frames),
             "--log-interval", str(cfg.log_interval), "--eval-episodes", str(cfg.eval_episodes), "--resume",
-            "--no-progress", *cfg.extra)
+            "--no-progress", *shlex.split(cfg.extra))
     env = tuple(experiments.SINGLE_THREAD.items()) if cfg.jobs > 1 else ()
     return experiments.Job(cfg.run_root / f"{teacher}-s{seed}", "train/planner.py", args, cfg.frames, env)
 
