@@ -89,7 +89,8 @@ class PlannerTrainConfig:
     """The paper's variant: compare the label with the DQN's current greedy choice for the sampled
     state instead of the transition's taken choice."""
     query_interval: int = 160
-    """At most one new teacher query per this many frames of each env."""
+    """At most one new teacher query per this many frames of each env (with --planner llm: the
+    longest an option may run before the LLM is asked again, the paper's query interval)."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (train/skills.py run folders)."""
     log_interval: int = 20_000
