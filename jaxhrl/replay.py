@@ -7,7 +7,7 @@ import pathlib
 
 import numpy as np
 
-from jaxhrl import vocab
+from jaxhrl import grammar, vocab
 from jaxhrl.dqn import Batch
 from jaxhrl.options import OptionEnd
 
@@ -61,8 +61,8 @@ class ReplayBuffer:
             "next_grid": np.zeros((capacity, *grid_shape), np.uint8),
             "tokens": np.zeros((capacity, mission_len), np.int32),
             "mask": np.zeros((capacity, mission_len), bool),
-            "valid": np.zeros((capacity, 48), bool),
-            "next_valid": np.zeros((capacity, 48), bool),
+            "valid": np.zeros((capacity, grammar.NUM_CHOICES), bool),
+            "next_valid": np.zeros((capacity, grammar.NUM_CHOICES), bool),
             "action": np.zeros(capacity, np.int32),
             "reward": np.zeros(capacity, np.float32),
             "discount": np.zeros(capacity, np.float32),

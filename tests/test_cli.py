@@ -22,10 +22,11 @@ CACHE = {"JAX_COMPILATION_CACHE_DIR": str(ROOT / ".pytest_cache" / "jax"),
          "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.2"}
 
 
-def run(script, *args):
+def run(script, *args, timeout=300):
+    """train/<script> in a subprocess (CPU, the shared XLA cache), output captured."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", **CACHE}
     return subprocess.run([sys.executable, str(ROOT / "train" / script), *args], capture_output=True,
-                          text=True, env=env, timeout=300)
+                          text=True, env=env, timeout=timeout)
 
 
 @pytest.mark.slow

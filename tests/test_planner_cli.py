@@ -1,12 +1,12 @@
 """End-to-end runs of train/planner.py and train/eval_planner.py with tiny budgets."""
 
 import json
-import os
 import pathlib
-import subprocess
 import sys
 
 import pytest
+
+from test_cli import run as cli_run
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "train"))
@@ -17,15 +17,8 @@ TINY = [
 ]
 
 
-# The persistent XLA cache of conftest.py, for the subprocesses too (repeat compiles become hits).
-CACHE = {"JAX_COMPILATION_CACHE_DIR": str(ROOT / ".pytest_cache" / "jax"),
-         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.2"}
-
-
 def run(script, *args):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", **CACHE}
-    return subprocess.run([sys.executable, str(ROOT / "train" / script), *args], capture_output=True,
-                          text=True, env=env, timeout=600)
+    return cli_run(script, *args, timeout=600)
 
 
 def lines_of(run_dir):

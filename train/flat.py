@@ -12,7 +12,6 @@ on held-out episode seeds, every --log-interval frames. Prints the last metrics 
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import sys
 from typing import Literal
@@ -65,15 +64,7 @@ def main(args=None) -> dict:
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
     import skills
 
-    try:
-        skill_cfg = skills.validate(to_skill_config(cfg))
-    except cli.UsageError as err:
-        cli.fail(str(err))
-    from jaxhrl.skill_training import train  # imports JAX: after validation, so errors are fast
-
-    last = train(skill_cfg)
-    print(json.dumps(last))
-    return last
+    return skills.run(to_skill_config(cfg))  # the skill engine's checks, training and output
 
 
 if __name__ == "__main__":

@@ -43,7 +43,11 @@ def validate(cfg: SkillTrainConfig) -> SkillTrainConfig:
 
 
 def main(args=None) -> dict:
-    cfg = cli.parse(SkillTrainConfig, args, description=__doc__)
+    return run(cli.parse(SkillTrainConfig, args, description=__doc__))
+
+
+def run(cfg: SkillTrainConfig) -> dict:
+    """Validate (bad input: one line, exit 2), train, print the last metrics line (also train/flat.py)."""
     try:
         cfg = validate(cfg)
     except cli.UsageError as err:
