@@ -26,6 +26,7 @@ class Rollout(NamedTuple):
     goal_tokens: jax.Array  # [U, L] int32, the rollout's distinct missions
     goal_mask: jax.Array  # [U, L] bool
     last_value: jax.Array  # [N] float32, V_old(o_T) for bootstrapping the last step
+    expert_action: jax.Array | None = None  # [T, N] int32, an expert's action for o_t (-1: none); imitation only
 
 
 def init_train_state(network: ActorCritic, tx, view_size: int | tuple[int, int], key) -> TrainState:
@@ -127,6 +128,7 @@ class Sequences(NamedTuple):
     value: jax.Array  # [R, S]
     advantage: jax.Array  # [R, S]
     target: jax.Array  # [R, S] return targets for the critic
+    expert_action: jax.Array | None = None  # [R, S] (imitation only)
 
 
 def make_sequences(rollout: Rollout, advantage, recurrence: int) -> Sequences:
@@ -136,6 +138,7 @@ def make_sequences(rollout: Rollout, advantage, recurrence: int) -> Sequences:
         carry, seq(rollout.image), seq(rollout.goal_index), seq(rollout.reset),
         seq(rollout.action), seq(rollout.log_prob), seq(rollout.value), seq(advantage),
         seq(advantage + rollout.value),
+        None if rollout.expert_action is None else seq(rollout.expert_action),
     )
 
 
@@ -143,7 +146,7 @@ def take_sequences(seqs: Sequences, idx) -> Sequences:
     """Select sequences ``idx`` [B] (axis 0 of the carry, axis 1 of everything else)."""
     return Sequences(
         jax.tree.map(lambda c: c[idx], seqs.carry),
-        *(jnp.take(x, idx, axis=1) for x in seqs[1:]),
+        *(None if x is None else jnp.take(x, idx, axis=1) for x in seqs[1:]),
     )
 
 

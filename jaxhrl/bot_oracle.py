@@ -80,7 +80,7 @@ def choice_from_stack(bot) -> int | None:
     return None
 
 
-def _known_region(env) -> np.ndarray:
+def known_region(env) -> np.ndarray:
     """[W, H] bool: cells the agent can reach without passing a locked door (objects count as
     movable blockers), plus the walls, doors and objects around them."""
     seen = np.zeros((env.width, env.height), bool)
@@ -116,7 +116,7 @@ def bot_choice(env, time_limit_s: float = BOT_TIME_LIMIT) -> int | None:
             for door in closed:
                 door.is_open = True
             bot = bab.BabyAIBot(env)
-            bot.vis_mask[:] = _known_region(env)
+            bot.vis_mask[:] = known_region(env)
             bot.replan()
             return choice_from_stack(bot)
     except BotTimeout:

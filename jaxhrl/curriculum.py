@@ -25,6 +25,9 @@ class CurriculumConfig:
     """Step back a level when the evaluation success rate is below this."""
     max_attempts: int = 3
     """Intervals without progress on one level before moving to the next scene (the paper's M)."""
+    then_hardest: bool = False
+    """Once every scene is finished, go on training on the hardest level (the last scene's last)
+    until the frame budget, instead of stopping (Algorithm 2 stops)."""
 
 
 @dataclasses.dataclass

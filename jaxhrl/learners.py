@@ -125,28 +125,37 @@ def ppo_loss(params, apply_fn, seqs, goal_tokens, goal_mask, cfg: PPOConfig):
     }
 
 
-def make_ppo_update(cfg: PPOConfig):
-    """Jitted ``update(state, rollout, key) -> (state, metrics)``: epochs x minibatches of SGD."""
+def _minibatch_sgd(loss_fn, epochs: int, minibatches: int):
+    """``run(state, seqs, goal_tokens, goal_mask, key)``: epochs x minibatches of SGD over sequences."""
 
-    def update(state, rollout: Rollout, key):
-        adv = gae(rollout.reward, rollout.done, rollout.value, rollout.last_value, cfg.gamma, cfg.gae_lambda)
-        seqs = make_sequences(rollout, adv, cfg.recurrence)
+    def run(state, seqs, goal_tokens, goal_mask, key):
         num_seqs = seqs.action.shape[1]
 
         def minibatch(state, idx):
             batch = take_sequences(seqs, idx)
-            grads, metrics = jax.grad(ppo_loss, has_aux=True)(
-                state.params, state.apply_fn, batch, rollout.goal_tokens, rollout.goal_mask, cfg
-            )
+            grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params, state.apply_fn, batch,
+                                                             goal_tokens, goal_mask)
             metrics["grad_norm"] = optax.global_norm(grads)
             return state.apply_gradients(grads=grads), metrics
 
         def epoch(state, key):
-            perm = jax.random.permutation(key, num_seqs).reshape(cfg.minibatches, -1)
+            perm = jax.random.permutation(key, num_seqs).reshape(minibatches, -1)
             return jax.lax.scan(minibatch, state, perm)  # a scan, not a Python loop: compiles once
 
-        state, metrics = jax.lax.scan(epoch, state, jax.random.split(key, cfg.epochs))
+        state, metrics = jax.lax.scan(epoch, state, jax.random.split(key, epochs))
         return state, jax.tree.map(jnp.mean, metrics)
+
+    return run
+
+
+def make_ppo_update(cfg: PPOConfig):
+    """Jitted ``update(state, rollout, key) -> (state, metrics)``: epochs x minibatches of SGD."""
+    sgd = _minibatch_sgd(lambda *args: ppo_loss(*args, cfg), cfg.epochs, cfg.minibatches)
+
+    def update(state, rollout: Rollout, key):
+        adv = gae(rollout.reward, rollout.done, rollout.value, rollout.last_value, cfg.gamma, cfg.gae_lambda)
+        seqs = make_sequences(rollout, adv, cfg.recurrence)
+        return sgd(state, seqs, rollout.goal_tokens, rollout.goal_mask, key)
 
     return jax.jit(update, donate_argnums=0)
 
@@ -176,5 +185,65 @@ def make_a2c_update(cfg: A2CConfig):
         )
         metrics["grad_norm"] = optax.global_norm(grads)
         return state.apply_gradients(grads=grads), metrics
+
+    return jax.jit(update, donate_argnums=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImitationConfig:
+    """Warm start by imitation of the BabyAI bot (DAgger), before PPO; rollouts as PPO's (--ppo.*)."""
+
+    frames: int = 0
+    """Frames of imitation at the start of the run (0: PPO only, the paper's method)."""
+    expert_start: float = 1.0
+    """Fraction of episodes the bot drives at the start (the learner drives the rest; the bot
+    labels every step either way): 1 is behaviour cloning, 0 is pure DAgger."""
+    expert_end: float = 0.0
+    """Fraction of bot-driven episodes at the end of the imitation frames (linear in between)."""
+    epochs: int = 4
+    """Passes over each rollout."""
+    minibatches: int = 2
+    """Minibatches per epoch, split over the (env, chunk) sequences."""
+    value_coef: float = 0.5
+    """Weight of the critic's loss (trained on the rollouts' returns, so PPO starts with a critic)."""
+    entropy_coef: float = 0.0
+    """Weight of an entropy bonus (none: the bot's choice is the target)."""
+    bot_time_limit: float = 0.5
+    """Seconds per bot step before it is abandoned (its replan can loop forever)."""
+
+    def expert_fraction(self, frames: int) -> float:
+        done = min(frames / self.frames, 1.0) if self.frames else 1.0
+        return self.expert_start + (self.expert_end - self.expert_start) * done
+
+
+def bc_loss(params, apply_fn, seqs, goal_tokens, goal_mask, cfg: ImitationConfig):
+    """Cross-entropy to the expert's action on steps it labelled, plus the critic's loss."""
+    _, logits, value = apply_fn(params, seqs.carry, seqs.image, goal_tokens, goal_mask, seqs.goal_index,
+                                seqs.reset)
+    log_probs = jax.nn.log_softmax(logits)
+    labelled = seqs.expert_action >= 0
+    count = jnp.maximum(labelled.sum(), 1)
+    target = jnp.maximum(seqs.expert_action, 0)
+    nll = -jnp.take_along_axis(log_probs, target[..., None], -1)[..., 0]
+    policy_loss = jnp.where(labelled, nll, 0.0).sum() / count
+    value_loss = 0.5 * ((value - seqs.target) ** 2).mean()
+    entropy = -(jnp.exp(log_probs) * log_probs).sum(-1).mean()
+    loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+    accuracy = jnp.where(labelled, jnp.argmax(logits, -1) == target, False).sum() / count
+    return loss, {"loss": loss, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
+                  "expert_accuracy": accuracy, "labelled": labelled.mean()}
+
+
+def make_bc_update(cfg: ImitationConfig, rollout_cfg: PPOConfig):
+    """Jitted ``update(state, rollout, key)`` like `make_ppo_update`'s, on rollouts that carry
+    ``expert_action``; the critic's targets are GAE returns of the rollout (``rollout_cfg``'s
+    gamma, lambda and recurrence)."""
+    sgd = _minibatch_sgd(lambda *args: bc_loss(*args, cfg), cfg.epochs, cfg.minibatches)
+
+    def update(state, rollout: Rollout, key):
+        adv = gae(rollout.reward, rollout.done, rollout.value, rollout.last_value, rollout_cfg.gamma,
+                  rollout_cfg.gae_lambda)
+        seqs = make_sequences(rollout, adv, rollout_cfg.recurrence)
+        return sgd(state, seqs, rollout.goal_tokens, rollout.goal_mask, key)
 
     return jax.jit(update, donate_argnums=0)

@@ -45,7 +45,9 @@ class RolloutCollector:
     """Collects `Rollout`s of ``num_steps`` x ``num_envs``; the live LSTM carry persists across them."""
 
     def __init__(self, vec: VecEnv, act, value, num_steps: int, recurrence: int, memory: int,
-                 gamma: float, key):
+                 gamma: float, key, expert=None):
+        """``expert`` (e.g. `bot_expert.BotExpert`): labels every step (``Rollout.expert_action``)
+        and takes the actions of the episodes it drives."""
         self.vec, self.act, self.value = vec, act, value
         self.num_steps, self.recurrence, self.gamma = num_steps, recurrence, gamma
         n = vec.num_envs
@@ -55,6 +57,8 @@ class RolloutCollector:
         self.key = key
         self.stats = EpisodeStats()
         self._greedy = jnp.asarray(False)
+        self.expert = expert
+        self.taken = np.zeros(n, np.int32)  # the previous step's actions, for the expert
 
     def collect(self, params) -> Rollout:
         t_max, n = self.num_steps, self.vec.num_envs
@@ -66,6 +70,7 @@ class RolloutCollector:
         value = np.zeros((t_max, n), np.float32)
         reward = np.zeros((t_max, n), np.float32)
         done = np.zeros((t_max, n), np.float32)
+        expert_action = np.full((t_max, n), -1, np.int32)
         chunk_carries = []
         table: dict[str, int] = {}  # mission -> row of the goal table
         table_rows = []
@@ -83,10 +88,15 @@ class RolloutCollector:
                 rows_now[i] = table[mission]
             goal_index[t] = rows_now
             tokens, mask = trim(obs.tokens, obs.mask)
+            if self.expert is not None:  # before acting: the bot reads the state the agent acts on
+                expert_action[t] = self.expert.advise(self.reset, self.taken)
             a, logp, v, carry, self.key = self.act(
                 params, self.carry, obs.image, tokens, mask, self.reset, self.key, self._greedy
             )
             a, logp, v = jax.device_get((a, logp, v))
+            if self.expert is not None:  # log_prob stays the learner's: imitation does not use it
+                a = np.where(self.expert.drives & (expert_action[t] >= 0), expert_action[t], a)
+                self.taken = a
             step = self.vec.step(a)
             r = step.reward.copy()
             bootstrap = step.truncated & ~step.terminated
@@ -110,7 +120,7 @@ class RolloutCollector:
         last_value = self.value(params, self.carry, self.obs.image, o_tokens, o_mask, self.reset)
         carry = jax.tree.map(lambda *c: jnp.stack(c), *chunk_carries)
         return Rollout(image, goal_index, reset, action, log_prob, value, reward, done, carry,
-                       goal_tokens, goal_mask, last_value)
+                       goal_tokens, goal_mask, last_value, None if self.expert is None else expert_action)
 
     def _record_episodes(self, step):
         for i in np.flatnonzero(step.terminated | step.truncated):

@@ -14,6 +14,7 @@ import numpy as np
 import tqdm
 
 from jaxhrl import agent, envs, learners, levels
+from jaxhrl.bot_expert import BotExpert
 from jaxhrl.checkpoint import Checkpointer
 from jaxhrl.curriculum import Curriculum, CurriculumConfig
 from jaxhrl.evaluation import evaluate
@@ -64,6 +65,8 @@ class SkillTrainConfig:
     fast_obs: bool = True
     """Vectorised, bit-identical observations instead of minigrid's pure-Python code."""
     ppo: learners.PPOConfig = learners.PPOConfig()
+    imitation: learners.ImitationConfig = learners.ImitationConfig()
+    """Optional warm start by imitation of the BabyAI bot (off by default), then --algo."""
     a2c: learners.A2CConfig = learners.A2CConfig()
     net: NetworkConfig = NetworkConfig()
     curriculum: CurriculumConfig = CurriculumConfig()
@@ -85,6 +88,7 @@ def config_from_json(data: dict) -> SkillTrainConfig:
     data["ppo"] = learners.PPOConfig(**data["ppo"])
     data["a2c"] = learners.A2CConfig(**data["a2c"])
     data["curriculum"] = CurriculumConfig(**data.get("curriculum", {}))
+    data["imitation"] = learners.ImitationConfig(**data.get("imitation", {}))
     data["net"] = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()})
     return SkillTrainConfig(**data)
 
@@ -148,51 +152,76 @@ def train(cfg: SkillTrainConfig) -> dict:
         stream = zlib.crc32(env_id.encode())
         vec = VecEnv(env_id, learner.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e, stream), cfg.view,
                      episodes=episodes.get(env_id), fast=cfg.fast_obs, obs=cfg.obs)
+        imitating = frames < cfg.imitation.frames
+        expert = None
+        if imitating:
+            expert = BotExpert(vec.envs, seed=cfg.seed * 100_003 + updates,
+                               time_limit_s=cfg.imitation.bot_time_limit)
+            expert.fraction = cfg.imitation.expert_fraction(frames)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
-                                     cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates))
-        steps = training_steps(state, collector, update,
+                                     cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates), expert)
+        steps = training_steps(state, collector, bc_update if imitating else update,
                                lambda i: jax.random.fold_in(update_key, updates + i), overlap=cfg.overlap)
         return env_id, vec, collector, steps
 
+    def next_env_id() -> str:
+        if curriculum is None:
+            return cfg.env
+        if curriculum.done:  # only with then_hardest: the loop stops otherwise
+            return curriculum.scenes[-1][-1]
+        return curriculum.env_id
+
+    bc_update = learners.make_bc_update(cfg.imitation, cfg.ppo) if cfg.imitation.frames else None
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
-    env_id, vec, collector, steps = start(curriculum.env_id if curriculum else cfg.env, state, updates)
+    env_id, vec, collector, steps = start(next_env_id(), state, updates)
     bar = tqdm.tqdm(total=cfg.frames, initial=frames, unit="frame", disable=not cfg.progress,
                     dynamic_ncols=True, desc=f"{cfg.skill} {cfg.env or 'curriculum'}")
     last = {}
     t_log, frames_log = time.perf_counter(), frames
     next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
     update_metrics = []
+
+    def finished() -> bool:
+        return frames >= cfg.frames or bool(curriculum and curriculum.done and not cfg.curriculum.then_hardest)
+
     try:
-        while frames < cfg.frames and not (curriculum and curriculum.done):
+        while not finished():
+            imitating = collector.expert is not None
             state, metrics = next(steps)
             update_metrics.append(metrics)
             frames += frames_per_update
             updates += 1
             bar.update(frames_per_update)
-            if frames < next_log and frames < cfg.frames:
+            if imitating:
+                collector.expert.fraction = cfg.imitation.expert_fraction(frames)
+            phase_over = imitating and frames >= cfg.imitation.frames
+            if frames < next_log and frames < cfg.frames and not phase_over:
                 continue
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
-            last = {"frames": frames, "updates": updates, "fps": round(fps, 1), "env": env_id}
+            last = {"frames": frames, "updates": updates, "fps": round(fps, 1), "env": env_id,
+                    "phase": "imitation" if imitating else cfg.algo}
             last.update(collector.stats.pop())
+            if imitating:
+                last.update(collector.expert.stats())
             last.update({f"loss/{k}": float(np.mean(v)) for k, v in
                          jax.tree.map(lambda *x: np.stack(x), *jax.device_get(update_metrics)).items()})
             ev = evaluate(act, state.params, env_id, cfg.eval_episodes, cfg.net.memory, cfg.view,
                           greedy=cfg.eval_greedy, fast=cfg.fast_obs, obs=cfg.obs)
             last.update({f"eval/{k}": v for k, v in ev.items()})
             episodes[env_id] = vec.episodes.tolist()
-            if curriculum:
+            if curriculum and not curriculum.done:
                 last.update({"curriculum/scene": curriculum.scene, "curriculum/level": curriculum.level})
                 last["curriculum/event"] = curriculum.update(ev["success_rate"])
             checkpointer.save(updates, state, {"frames": frames, "updates": updates, "episodes": episodes,
                                                "curriculum": curriculum.to_json() if curriculum else None})
             writer.write(last)
             bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.2f}")
-            if curriculum and not curriculum.done and curriculum.env_id != env_id:
+            if not finished() and (next_env_id() != env_id or phase_over):
                 steps.close()
-                env_id, vec, collector, steps = start(curriculum.env_id, state, updates)
+                env_id, vec, collector, steps = start(next_env_id(), state, updates)
             update_metrics = []
-            next_log += cfg.log_interval
+            next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
             t_log, frames_log = time.perf_counter(), frames
     finally:
         steps.close()
