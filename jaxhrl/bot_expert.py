@@ -16,6 +16,8 @@ unlabelled (-1) and the learner drives it.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from minigrid.envs.babyai.core.verifier import GoToInstr, ObjDesc, OpenInstr, PickupInstr
 from minigrid.utils.baby_ai_bot import BabyAIBot
@@ -50,9 +52,12 @@ class BotExpert:
     taken at the previous step.
     """
 
-    def __init__(self, envs, seed: int, time_limit_s: float = 0.5, max_failures: int = 2):
+    def __init__(self, envs, seed: int, time_limit_s: float = 0.5, max_failures: int = 2, cache=None):
+        """``cache``: the VecEnv's `fast_obs.GridCache`, if any: the bots then take what the agent
+        sees from it (the same cells; a third of the bot's time was its own gen_obs_grid)."""
         n = len(envs)
         self.envs, self.time_limit_s, self.max_failures = envs, time_limit_s, max_failures
+        self.cache = cache
         self.fraction = 1.0
         self.rng = np.random.default_rng(seed)
         self.bots: list[BabyAIBot | None] = [None] * n
@@ -80,6 +85,8 @@ class BotExpert:
             with time_limit(self.time_limit_s):
                 if self.bots[i] is None:
                     self.bots[i] = make_bot(env, knows_region=self.failures[i] > 0)
+                    if self.cache is not None:
+                        self.bots[i]._process_obs = functools.partial(self._mark_seen, self.bots[i], i)
                 return int(self.bots[i].replan(taken))
         except (BotTimeout, Exception):  # noqa: B014 - BotTimeout is a BaseException on purpose
             self.counts["failures"] += 1
@@ -88,6 +95,11 @@ class BotExpert:
             if self.failures[i] >= self.max_failures:
                 self.drives[i] = False
             return -1
+
+    def _mark_seen(self, bot: BabyAIBot, i: int) -> None:
+        """``BabyAIBot._process_obs`` from the cache: mark the cells the agent sees as explored."""
+        xs, ys = self.cache.seen_cells(i)
+        bot.vis_mask[xs, ys] = True
 
     def stats(self) -> dict[str, float]:
         total = max(self.counts["labels"] + self.counts["unlabelled"], 1)

@@ -111,6 +111,11 @@ class GridCache:
         self.view = view
         self.offsets = view_offsets(view)
         self.grids = np.zeros((len(envs), 1, 1, 3), np.uint8)
+        # What each env's agent saw in its latest view: world (x, y) of every view cell [N, V, V]
+        # and minigrid's visibility mask (read by bot_expert instead of the bot's slow gen_obs_grid).
+        self.seen_x = np.zeros((len(envs), view, view), np.int64)
+        self.seen_y = np.zeros((len(envs), view, view), np.int64)
+        self.seen_mask = np.zeros((len(envs), view, view), bool)
 
     def reset(self, i: int) -> None:
         """Re-encode env i's whole grid (after a reset made a new level)."""
@@ -138,6 +143,13 @@ class GridCache:
         env, pad = self.envs[i], self.view
         return self.grids[i, pad : pad + env.width, pad : pad + env.height].copy()
 
+    def seen_cells(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """World (xs, ys) of the cells env i's agent sees now (inside the grid)."""
+        env, m = self.envs[i], self.seen_mask[i]
+        xs, ys = self.seen_x[i][m], self.seen_y[i][m]
+        inside = (xs >= 0) & (xs < env.width) & (ys >= 0) & (ys < env.height)
+        return xs[inside], ys[inside]
+
     def views(self, index=None) -> np.ndarray:
         """Egocentric views [len(index), V, V, 3] uint8, equal to ``grid.encode(vis_mask)``."""
         index = np.arange(len(self.envs)) if index is None else np.asarray(index)
@@ -153,6 +165,7 @@ class GridCache:
         see_all = np.array([e.see_through_walls for e in envs])
         mask = visibility(~opaque)
         mask[see_all] = True
+        self.seen_x[index], self.seen_y[index], self.seen_mask[index] = x - self.view, y - self.view, mask
         image = np.where(mask[..., None], cells, 0).astype(np.uint8)
         agent_u, agent_v = self.view // 2, self.view - 1
         for b, env in enumerate(envs):  # the agent sees what it carries in its own cell

@@ -156,7 +156,8 @@ def train(cfg: SkillTrainConfig) -> dict:
         expert = None
         if imitating:
             expert = BotExpert(vec.envs, seed=cfg.seed * 100_003 + updates,
-                               time_limit_s=cfg.imitation.bot_time_limit)
+                               time_limit_s=cfg.imitation.bot_time_limit,
+                               cache=vec.cache if cfg.obs == "view" else None)
             expert.fraction = cfg.imitation.expert_fraction(frames)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
                                      cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates), expert)

@@ -106,3 +106,21 @@ def test_imitation_then_ppo_run_logs_both_phases_and_resumes(tmp_path):
     assert out.returncode == 0, out.stderr
     lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert [(ln["frames"], ln["phase"]) for ln in lines][-1] == (640, "ppo")
+
+
+def test_bots_fed_from_the_observation_cache_see_and_act_as_with_their_own_view():
+    vec = VecEnv(levels.SCENES["unlock"][2][1].env_id, 4, lambda i, e: 7 * i + e, 11)
+    vec.reset()
+    fed = BotExpert(vec.envs, seed=0, cache=vec.cache)
+    own = BotExpert(vec.envs, seed=0)
+    rng = np.random.default_rng(1)
+    reset, taken = np.ones(4, bool), np.zeros(4, np.int32)
+    for _ in range(60):
+        labels = fed.advise(reset, taken)
+        np.testing.assert_array_equal(labels, own.advise(reset, taken))
+        for a, b in zip(fed.bots, own.bots):
+            if a is not None and b is not None:
+                np.testing.assert_array_equal(a.vis_mask, b.vis_mask)
+        taken = np.where(rng.random(4) < 0.3, rng.integers(0, 6, 4), np.maximum(labels, 0)).astype(np.int32)
+        step = vec.step(taken)
+        reset = step.terminated | step.truncated
