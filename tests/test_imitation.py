@@ -124,3 +124,28 @@ def test_bots_fed_from_the_observation_cache_see_and_act_as_with_their_own_view(
         taken = np.where(rng.random(4) < 0.3, rng.integers(0, 6, 4), np.maximum(labels, 0)).astype(np.int32)
         step = vec.step(taken)
         reset = step.terminated | step.truncated
+
+
+@pytest.mark.parametrize("env_id", [levels.SCENES["goto"][3][2].env_id, levels.SCENES["unlock"][3][2].env_id])
+def test_fast_bot_acts_as_minigrids_bot(env_id):
+    from minigrid.utils.baby_ai_bot import BabyAIBot
+
+    from jaxhrl.commanded import BotTimeout, time_limit
+
+    env = envs.make_env(env_id, 11)
+    rng = np.random.default_rng(0)
+    for seed in range(3):
+        envs.quiet_reset(env, seed)
+        fast, slow = make_bot(env), make_bot(env, bot_class=BabyAIBot)
+        taken = None
+        for _ in range(80):
+            try:
+                with time_limit(5.0):
+                    want = slow.replan(taken)
+            except (BotTimeout, Exception):
+                break  # the original fails or loops on some states
+            assert fast.replan(taken) == want
+            taken = int(rng.integers(0, 6)) if rng.random() < 0.2 else want
+            _, _, terminated, truncated, _ = env.step(taken)
+            if terminated or truncated:
+                break
