@@ -28,6 +28,7 @@ from minigrid.utils import baby_ai_bot as bab
 
 from jaxhrl import envs, grammar
 from jaxhrl.commanded import BotTimeout, achievable_goals, time_limit
+from jaxhrl.fast_bot import FastBabyAIBot
 from jaxhrl.teacher import lookup_in
 
 BOT_TIME_LIMIT = 2.0  # seconds per decision: a replan takes ~20 ms, 10x more on a crowded CPU
@@ -115,7 +116,7 @@ def bot_choice(env, time_limit_s: float = BOT_TIME_LIMIT) -> int | None:
         with time_limit(time_limit_s):
             for door in closed:
                 door.is_open = True
-            bot = bab.BabyAIBot(env)
+            bot = FastBabyAIBot(env)
             bot.vis_mask[:] = known_region(env)
             bot.replan()
             return choice_from_stack(bot)

@@ -17,9 +17,9 @@ import signal
 import jax
 import jax.numpy as jnp
 import numpy as np
-from minigrid.utils.baby_ai_bot import BabyAIBot
 
 from jaxhrl import envs, grammar, verifiers, vocab
+from jaxhrl.fast_bot import FastBabyAIBot
 from jaxhrl.networks import ResetLSTM
 
 
@@ -136,7 +136,7 @@ def commanded_success(act, params, skill: str, env_id: str, episodes: int, memor
     while len(successes) < episodes:
         envs.quiet_reset(env, envs.eval_seed(episode_seed))
         episode_seed += 1
-        bot = BabyAIBot(env)
+        bot = FastBabyAIBot(env)
         ended = False
         try:
             with time_limit(5.0):  # one budget for the whole prefix: the bot can loop in or across replans
