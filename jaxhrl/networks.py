@@ -45,6 +45,10 @@ class NetworkConfig:
     """Goal GRU units."""
     head: int = 64
     """Hidden units of the actor and critic heads."""
+    film: bool = False
+    """Also condition the image features on the goal before the memory (FiLM: per-channel scale
+    and shift of the last conv's output from the goal embedding, as BabyAI's own models do). Off:
+    rl-starter-files' / the paper's basic model, where the goal only meets the LSTM's output."""
     state_ids: int = NUM_STATE_IDS
     """Ids of the state channel: 3 in minigrid's encoding; the full observation (FullyObsWrapper
     style, `envs.full_image`) writes the agent's direction 0..3 there, so it needs 4."""
@@ -76,7 +80,8 @@ class ImageEncoder(nn.Module):
     cfg: NetworkConfig
 
     @nn.compact
-    def __call__(self, image):
+    def __call__(self, image, goal=None):
+        """``goal`` [B, G]: FiLM-modulates the last conv's channels (only with cfg.film)."""
         image = image.astype(jnp.int32)
         e = self.cfg.id_embed
         sizes = {"object": NUM_OBJECT_IDS, "color": NUM_COLOR_IDS, "state": self.cfg.state_ids}
@@ -86,7 +91,11 @@ class ImageEncoder(nn.Module):
             parts = [jax.nn.one_hot(image[..., c], n) for c, n in enumerate(sizes.values())]
         x = jnp.concatenate(parts, axis=-1)  # [B, V, V, 3e] or [B, V, V, 20]
         for i, features in enumerate(self.cfg.conv):
-            x = nn.relu(Conv2x2(features)(x))
+            x = Conv2x2(features)(x)
+            if goal is not None and i == len(self.cfg.conv) - 1:
+                scale, shift = jnp.split(nn.Dense(2 * features, name="film")(goal), 2, axis=-1)
+                x = x * (1.0 + scale[:, None, None]) + shift[:, None, None]
+            x = nn.relu(x)
             if i == 0:
                 x = max_pool2(x)
         return x.reshape(x.shape[0], -1)
@@ -150,10 +159,11 @@ class ActorCritic(nn.Module):
     @nn.compact
     def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset):
         t, b = image.shape[:2]
-        features = ImageEncoder(self.cfg)(image.reshape(t * b, *image.shape[2:]))
+        goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
+        film = goal.reshape(t * b, -1) if self.cfg.film else None
+        features = ImageEncoder(self.cfg)(image.reshape(t * b, *image.shape[2:]), film)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
         carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
-        goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
         x = jnp.concatenate([memory, goal], axis=-1)
         logits = nn.Dense(NUM_ACTIONS, name="actor_out")(nn.tanh(nn.Dense(self.cfg.head, name="actor")(x)))
         value = nn.Dense(1, name="critic_out")(nn.tanh(nn.Dense(self.cfg.head, name="critic")(x)))

@@ -89,3 +89,22 @@ def test_parameter_count_and_output_shapes(view):
     chex.assert_shape(logits, (4, 2, 7))
     chex.assert_shape(value, (4, 2))
     chex.assert_trees_all_equal_shapes(new_carry, carry)
+
+
+def test_film_conditions_the_memory_on_the_goal_and_off_keeps_the_basic_model():
+    import dataclasses
+
+    carry = ResetLSTM.initial_carry(1, TINY_NET.memory)
+    image = np.random.default_rng(0).integers(0, 6, (3, 1, VIEW, VIEW, 3)).astype(np.uint8)
+    tokens = np.array([[2, 3, 4, 5], [2, 3, 4, 6]], np.int32)
+    args = (tokens, tokens != 0)
+    memories = {}
+    for film in (False, True):
+        net = ActorCritic(dataclasses.replace(TINY_NET, film=film))
+        params = net.init(jax.random.key(0), carry, image, *args, np.zeros((3, 1), np.int32), np.zeros((3, 1), bool))
+        assert ("film" in str(jax.tree_util.tree_structure(params))) == film
+        memories[film] = [net.apply(params, carry, image, *args, np.full((3, 1), g, np.int32),
+                                    np.zeros((3, 1), bool))[0] for g in (0, 1)]
+    # The LSTM state after 3 frames depends on the goal with FiLM, and not without it
+    chex.assert_trees_all_close(memories[False][0], memories[False][1])
+    assert not np.allclose(memories[True][0][1], memories[True][1][1])
