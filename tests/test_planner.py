@@ -101,6 +101,12 @@ def test_options_give_smdp_transitions(skills):
     gamma, n = 0.9, 4
     vec = VecEnv("BabyAI-GoToObj-v0", n, lambda i, e: envs.train_seed(0, i, e), skills.view,
                  keep_final_grids=True)
+    for env in vec.envs:  # short episodes (BabyAI sets max_steps at every reset): time limits are
+        def short_reset(*args, _reset=env.reset, _env=env, **kwargs):  # certain however good the skills
+            out = _reset(*args, **kwargs)
+            _env.unwrapped.max_steps = 12
+            return out
+        env.reset = short_reset
     runner = OptionRunner(vec, skills, skills.params, max_option_frames=5, gamma=gamma, key=jax.random.key(0))
     rng = np.random.default_rng(0)
     ends, steps = [], 0
