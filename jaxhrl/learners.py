@@ -234,7 +234,7 @@ def bc_loss(params, apply_fn, seqs, goal_tokens, goal_mask, cfg: ImitationConfig
                   "expert_accuracy": accuracy, "labelled": labelled.mean()}
 
 
-def make_bc_update(cfg: ImitationConfig, rollout_cfg: PPOConfig):
+def make_bc_update(cfg: ImitationConfig, rollout_cfg: PPOConfig | A2CConfig):
     """Jitted ``update(state, rollout, key)`` like `make_ppo_update`'s, on rollouts that carry
     ``expert_action``; the critic's targets are GAE returns of the rollout (``rollout_cfg``'s
     gamma, lambda and recurrence)."""

@@ -172,7 +172,7 @@ def train(cfg: SkillTrainConfig) -> dict:
             return curriculum.scenes[-1][-1]
         return curriculum.env_id
 
-    bc_update = learners.make_bc_update(cfg.imitation, cfg.ppo) if cfg.imitation.frames else None
+    bc_update = learners.make_bc_update(cfg.imitation, learner) if cfg.imitation.frames else None
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
     env_id, vec, collector, steps = start(next_env_id(), state, updates)
