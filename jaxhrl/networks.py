@@ -14,7 +14,8 @@ Two formulation choices come from measurements on this 2-core CPU
 from __future__ import annotations
 
 import dataclasses
-import functools
+from typing import Callable
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -126,20 +127,63 @@ def _masked_step(cell, h, xs):
     return jnp.where(m[:, None], new_h, h), None
 
 
-class ResetLSTM(nn.Module):
-    """LSTM over time [T, B, D] whose carry is zeroed where ``reset`` [T, B] starts an episode."""
+class _Gate(nn.Module):
+    """One gate's kernel (and bias) under the names flax's `OptimizedLSTMCell` uses, so checkpoints
+    written with that cell load unchanged."""
+
+    features: int
+    use_bias: bool
+    kernel_init: Callable
+
+    @nn.compact
+    def __call__(self, in_features: int):
+        kernel = self.param("kernel", self.kernel_init, (in_features, self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,)) if self.use_bias else None
+        return kernel, bias
+
+
+class _LSTMWeights(nn.Module):
+    """Concatenated (i, f, g, o) input and recurrent weights of an LSTM, `OptimizedLSTMCell`'s init."""
 
     features: int
 
-    @functools.partial(
-        nn.scan, variable_broadcast="params", split_rngs={"params": False}, in_axes=0, out_axes=0
-    )
+    @nn.compact
+    def __call__(self, in_features: int):
+        gates = "ifgo"
+        w_in = [_Gate(self.features, False, nn.initializers.lecun_normal(), name=f"i{g}")(in_features)[0]
+                for g in gates]
+        hidden = [_Gate(self.features, True, nn.initializers.orthogonal(), name=f"h{g}")(self.features)
+                  for g in gates]
+        return (jnp.concatenate(w_in, -1), jnp.concatenate([k for k, _ in hidden], -1),
+                jnp.concatenate([b for _, b in hidden], -1))
+
+
+class ResetLSTM(nn.Module):
+    """LSTM over time [T, B, D] whose carry is zeroed where ``reset`` [T, B] starts an episode.
+
+    The input projection of all T x B frames is one matmul before the time scan; only the
+    recurrent [B, M] x [M, 4M] product runs per step. Inside the scan the input projection was
+    64-row matmuls, the PPO update's largest cost (same numbers as `nn.OptimizedLSTMCell`,
+    whose parameter names and init this keeps).
+    """
+
+    features: int
+
     @nn.compact
     def __call__(self, carry, xs):
         x, reset = xs
-        carry = jax.tree.map(lambda c: jnp.where(reset[:, None], 0.0, c), carry)
-        carry, h = nn.OptimizedLSTMCell(self.features)(carry, x)
-        return carry, h
+        w_in, w_hidden, bias = _LSTMWeights(self.features, name="OptimizedLSTMCell_0")(x.shape[-1])
+        x_proj = jnp.dot(x, w_in) + bias  # [T, B, 4M], outside the loop
+
+        def step(carry, inputs):
+            gates_x, reset_t = inputs
+            c, h = jax.tree.map(lambda v: jnp.where(reset_t[:, None], 0.0, v), carry)
+            i, f, g, o = jnp.split(gates_x + jnp.dot(h, w_hidden), 4, axis=-1)
+            c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
+            h = jax.nn.sigmoid(o) * jnp.tanh(c)
+            return (c, h), h
+
+        return jax.lax.scan(step, carry, (x_proj, reset))
 
     @staticmethod
     def initial_carry(batch: int, features: int):

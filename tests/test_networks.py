@@ -108,3 +108,26 @@ def test_film_conditions_the_memory_on_the_goal_and_off_keeps_the_basic_model():
     # The LSTM state after 3 frames depends on the goal with FiLM, and not without it
     chex.assert_trees_all_close(memories[False][0], memories[False][1])
     assert not np.allclose(memories[True][0][1], memories[True][1][1])
+
+
+def test_hoisted_lstm_equals_flax_optimized_lstm_cell_with_its_parameters():
+    import flax.linen as nn
+
+    t, b, d, m = 5, 3, 9, 8
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(t, b, d)).astype(np.float32)
+    reset = rng.random((t, b)) < 0.3
+    lstm = ResetLSTM(m)
+    carry = jax.tree.map(lambda c: c + 0.5, ResetLSTM.initial_carry(b, m))
+    params = lstm.init(jax.random.key(0), carry, (x, reset))
+    cell = nn.OptimizedLSTMCell(m)
+    cell_params = {"params": params["params"]["OptimizedLSTMCell_0"]}  # same names and shapes
+    chex.assert_trees_all_equal_shapes(cell_params, cell.init(jax.random.key(0), carry, x[0]))
+    expected_carry, expected = carry, []
+    for step in range(t):
+        expected_carry = jax.tree.map(lambda c: jnp.where(reset[step][:, None], 0.0, c), expected_carry)
+        expected_carry, h = cell.apply(cell_params, expected_carry, x[step])
+        expected.append(h)
+    out_carry, out = lstm.apply(params, carry, (x, reset))
+    chex.assert_trees_all_close(out, jnp.stack(expected), atol=1e-5)
+    chex.assert_trees_all_close(out_carry, expected_carry, atol=1e-5)
