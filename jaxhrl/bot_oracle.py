@@ -27,7 +27,8 @@ from minigrid.envs.babyai.core.verifier import ObjDesc
 from minigrid.utils import baby_ai_bot as bab
 
 from jaxhrl import envs, grammar
-from jaxhrl.commanded import BotTimeout, achievable_goals, time_limit
+from jaxhrl.commanded import BotTimeout, time_limit
+from jaxhrl.reachability import achievable_goals
 from jaxhrl.fast_bot import FastBabyAIBot
 from jaxhrl.teacher import lookup_in
 

@@ -85,4 +85,7 @@ class Curriculum:
 
     def load_json(self, data: dict) -> None:
         self.scene, self.level, self.attempts = data["scene"], data["level"], data["attempts"]
-        self.finished = list(data["finished"])
+        added = len(self.scenes) - len(data["finished"])  # scenes appended since the run was saved
+        self.finished = list(data["finished"]) + [False] * added
+        if added and self.level >= len(self.scenes[self.scene]):  # it had finished every old scene
+            self._next_scene()

@@ -8,9 +8,12 @@ distractors, closed (and optionally locked) doors, and one goal of one skill:
   ``open_doors``, in any room: every door is then open, as after the planner opened them);
 * open: a closed door of the agent's room (with ``open_doors``: of any room), the only door of
   its colour;
-* unlock: likewise a locked door, with its key in a room the agent reaches without passing it.
+* unlock: likewise a locked door, with its key in a room the agent reaches without passing it;
+* with ``far``: the goal (object or door) is in any room the agent reaches without passing a
+  locked door, and every door stays closed, so the skill opens doors on its way: what the planner
+  commands inside GoToImpUnlock (`reachability.achievable_goals`).
 
-Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open]-v0``.
+Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open|-Far]-v0``.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from minigrid.envs.babyai.core.roomgrid_level import RejectSampling, RoomGridLev
 from minigrid.envs.babyai.core.verifier import ActionInstr
 
 from jaxhrl import grammar, verifiers
+from jaxhrl.reachability import achievable_goals
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,13 +39,20 @@ class LevelSpec:
     """Extra locked doors elsewhere (never needed for the goal)."""
     open_doors: bool = False
     """All doors but the goal's (and locked ones) open: the goal may be in any room."""
+    far: bool = False
+    """The goal in any room reachable without passing a locked door, all doors closed."""
     room_size: int = 8
+
+    def __post_init__(self):
+        if self.far and self.open_doors:
+            raise ValueError("far and open_doors exclude each other")
 
     @property
     def env_id(self) -> str:
         name = f"JaxHRL-{self.skill.capitalize()}-{self.rows}x{self.cols}-N{self.distractors}"
         name += f"-L{self.locked}" if self.locked else ""
         name += "-Open" if self.open_doors else ""
+        name += "-Far" if self.far else ""
         return name + ("" if self.room_size == 8 else f"-S{self.room_size}") + "-v0"
 
 
@@ -66,42 +77,51 @@ class GrammarLevel(RoomGridLevel):
 
     def gen_mission(self):
         spec = self.level
+        self.carrying = None  # reset() clears it only after generation; reachability reads it
         i, j = self._rand_int(0, spec.cols), self._rand_int(0, spec.rows)
         self.place_agent(i, j)
         doors = self.connect_all() if spec.rows * spec.cols > 1 else []
         room = self.get_room(i, j)
-        own_doors = [d for d in room.doors if d is not None]
+        locked = self._lock_others(doors, None, spec.locked) if spec.far else []  # first: they bound the goal
+        rooms = self._rooms_reachable_without(room, locked) if spec.far else [(i, j)]
         if spec.skill in ("goto", "pickup"):
             if spec.open_doors:
                 ti, tj = self._rand_int(0, spec.cols), self._rand_int(0, spec.rows)
             else:
-                ti, tj = i, j
+                ti, tj = self._rand_elem(rooms) if spec.far else (i, j)
             target, _ = self.add_object(ti, tj, self._rand_elem(grammar.TYPES), self._rand_color())
             choice = grammar.Choice(spec.skill, target.color, target.type)
         else:
-            candidates = doors if spec.open_doors else own_doors
+            if spec.open_doors:
+                candidates = doors
+            else:
+                candidates = [d for r in rooms for d in self.get_room(*r).doors
+                              if d is not None and not d.is_locked]
             if not candidates:
-                raise RejectSampling("the agent's room has no door")
+                raise RejectSampling("no door for the goal")
             target = self._rand_elem(candidates)
             for door in doors:  # make the target's colour unique among doors
                 if door is not target and door.color == target.color:
                     door.color = self._rand_elem([c for c in COLOR_NAMES if c != target.color])
             if spec.skill == "unlock":
                 target.is_locked, target.is_open = True, False
-                ki, kj = self._rand_elem(self._rooms_reachable_without(room, target))
+                ki, kj = self._rand_elem(self._rooms_reachable_without(room, [target, *locked]))
                 self.add_object(ki, kj, "key", target.color)  # never behind the door it opens
             choice = grammar.Choice(spec.skill, target.color, "door")
-        self._lock_others(doors, target, spec.locked)
+        if not spec.far:
+            self._lock_others(doors, target, spec.locked)
         self._add_distractors(spec.distractors, avoid=(choice.color, choice.type))
         if spec.open_doors:  # as after the planner opened them: all but the goal and locked doors
             for door in doors:
                 if door is not target and not door.is_locked:
                     door.is_open = True
-        self.check_objs_reachable()
+        self.check_objs_reachable()  # lets paths pass locked doors and blocking objects, hence:
+        if spec.far and grammar.index(*choice) not in achievable_goals(self, spec.skill):
+            raise RejectSampling("the goal is reachable only past a locked door or an object")
         self.instrs = GrammarInstr(choice)
 
-    def _rooms_reachable_without(self, start, blocked_door):
-        """(col, row) of rooms reachable from ``start`` through doors other than ``blocked_door``."""
+    def _rooms_reachable_without(self, start, blocked_doors):
+        """(col, row) of rooms reachable from ``start`` through doors other than ``blocked_doors``."""
         seen, stack = [], [start]
         while stack:
             room = stack.pop()
@@ -109,7 +129,7 @@ class GrammarLevel(RoomGridLevel):
                 continue
             seen.append(room)
             for door, neighbour in zip(room.doors, room.neighbors):
-                if door is not None and door is not blocked_door and neighbour is not None:
+                if door is not None and neighbour is not None and not any(door is b for b in blocked_doors):
                     stack.append(neighbour)
         size = self.room_size - 1
         return [(r.top[0] // size, r.top[1] // size) for r in seen]
@@ -122,9 +142,11 @@ class GrammarLevel(RoomGridLevel):
             self.add_object(self._rand_int(0, self.level.cols), self._rand_int(0, self.level.rows), kind, color)
 
     def _lock_others(self, doors, target, count):
-        others = [d for d in doors if d is not target and d.color != target.color]
+        """Locks ``count`` doors other than ``target`` (None: any) and of another colour; returns them."""
+        others = [d for d in doors if target is None or (d is not target and d.color != target.color)]
         for door in others[:count]:  # connect_all's order is already random
             door.is_locked, door.is_open = True, False
+        return others[:count]
 
 
 def register(spec: LevelSpec) -> str:
@@ -134,25 +156,29 @@ def register(spec: LevelSpec) -> str:
 
 
 # Scenes of rising difficulty per skill (the curriculum walks them in order): one room, then more
-# distractors, then 2 and 3x3-room grids like the test levels with closed and locked doors around.
+# distractors, then 2 and 3x3-room grids like the test levels with closed and locked doors around,
+# last the goal anywhere behind closed doors (as the planner commands it).
 SCENES: dict[str, list[list[LevelSpec]]] = {
     "goto": [
         [LevelSpec("goto", distractors=n) for n in (0, 1, 3, 5, 7)],
         [LevelSpec("goto", 1, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("goto", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
         [LevelSpec("goto", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
+        [LevelSpec("goto", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
     ],
     "pickup": [
         [LevelSpec("pickup", distractors=n) for n in (0, 1, 3, 5, 7)],
         [LevelSpec("pickup", 1, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("pickup", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
         [LevelSpec("pickup", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
+        [LevelSpec("pickup", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
     ],
     "open": [
         [LevelSpec("open", 1, 2, distractors=n) for n in (0, 2, 5)],
         [LevelSpec("open", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("open", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
         [LevelSpec("open", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
+        [LevelSpec("open", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
     ],
     "unlock": [
         [LevelSpec("unlock", 1, 2, room_size=s) for s in (5, 6, 8)],  # small rooms first: key, door
@@ -160,6 +186,7 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
         [LevelSpec("unlock", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
+        [LevelSpec("unlock", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
     ],
 }
 

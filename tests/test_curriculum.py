@@ -41,3 +41,18 @@ def test_only_unfinished_scene_restarts_and_state_round_trips():
     again = Curriculum(SCENES)
     again.load_json(cur.to_json())
     assert (again.scene, again.level, again.attempts, again.finished) == (0, 1, 0, [False, True])
+
+
+def test_a_saved_state_resumes_with_scenes_appended_since():
+    old = Curriculum(SCENES)
+    for _ in range(5):
+        old.update(1.0)
+    assert old.done
+    new = Curriculum(SCENES + [["c0", "c1"]])
+    new.load_json(old.to_json())
+    assert not new.done and new.finished == [True, True, False] and new.env_id == "c0"
+    unfinished = Curriculum(SCENES)
+    unfinished.update(1.0)  # on a1
+    resumed = Curriculum(SCENES + [["c0"]])
+    resumed.load_json(unfinished.to_json())
+    assert resumed.env_id == "a1" and resumed.finished == [False, False, False]

@@ -66,3 +66,27 @@ def test_the_bot_solves_the_hardest_level_and_success_is_the_verifier(skill):
         if solved == 5:
             return
     pytest.fail(f"the bot solved only {solved} of 15 seeds")
+
+
+@pytest.mark.parametrize("skill", grammar.SKILLS)
+def test_far_levels_pose_goals_as_the_planner_commands_them(skill):
+    from jaxhrl.reachability import achievable_goals
+
+    spec = levels.SCENES[skill][-1][-1]
+    assert spec.far and spec.env_id.endswith("-Far-v0")
+    env = envs.make_env(spec.env_id)
+    other_room = 0
+    for seed in range(20):
+        envs.quiet_reset(env, seed)
+        goal = grammar.parse(env.mission)
+        assert goal in achievable_goals(env, skill)  # reachable without passing a locked door
+        doors = [o for o in env.grid.grid if o is not None and o.type == "door"]
+        assert not any(d.is_open for d in doors) and sum(d.is_locked for d in doors) == 1 + (skill == "unlock")
+        choice = grammar.CHOICES[goal]
+        target = next(o for o in env.grid.grid if o is not None and (o.type, o.color) == (choice.type, choice.color))
+        agent_room = env.room_from_pos(*env.agent_pos)
+        if skill in ("goto", "pickup"):
+            other_room += env.room_from_pos(*target.cur_pos) is not agent_room
+        else:
+            other_room += not any(d is target for d in agent_room.doors)
+    assert other_room >= 5  # the goal is usually behind closed doors
