@@ -4,7 +4,8 @@ Example: python benchmarks/throughput.py --env BabyAI-GoToObj-v0 --view 11
 Measures, interleaved and repeated (medians reported): env-only steps/s with minigrid's observation
 code and with the fast path (random actions, same view, same number of envs), and end-to-end PPO
 training frames/s on minigrid's observations, on the fast path, and on the fast path with the
-update overlapped. The last line is one JSON object with every figure.
+update overlapped, and the PPO update alone (the learner's bound). The last line is one JSON
+object with every figure.
 """
 
 from __future__ import annotations
@@ -83,6 +84,33 @@ def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
     return args.train_updates * args.num_envs * cfg.ppo.num_steps / (time.perf_counter() - start)
 
 
+def learner_frames_per_s(args: Args) -> float:
+    """The jitted PPO update alone, repeated on one collected rollout: the rate no host loop on
+    these cores can beat, however well it overlaps (its inverse plus the env's is the sequential
+    loop's time per frame)."""
+    import jax
+
+    from jaxhrl import learners
+    from jaxhrl.rollout import RolloutCollector
+    from jaxhrl.skill_training import SkillTrainConfig, build
+    from jaxhrl.vecenv import VecEnv
+
+    cfg = SkillTrainConfig(skill="goto", run_dir=pathlib.Path("unused"), env=args.env, view=args.view,
+                           seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs))
+    _, state, update, act, value = build(cfg)
+    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view)
+    rollout = RolloutCollector(vec, act, value, cfg.ppo.num_steps, cfg.ppo.recurrence, cfg.net.memory,
+                               cfg.ppo.gamma, jax.random.key(args.seed)).collect(state.params)
+    key = jax.random.key(args.seed + 1)
+    state, metrics = update(state, rollout, key)  # warm-up: compiles
+    jax.block_until_ready(metrics)
+    start = time.perf_counter()
+    for i in range(args.train_updates):
+        state, metrics = update(state, rollout, jax.random.fold_in(key, i))
+    jax.block_until_ready(metrics)
+    return args.train_updates * args.num_envs * cfg.ppo.num_steps / (time.perf_counter() - start)
+
+
 def reset_ms(args: Args, fast: bool) -> float:
     """Milliseconds per reset (new level + first observation) of one env."""
     from jaxhrl.vecenv import VecEnv
@@ -102,6 +130,7 @@ MEASUREMENTS = {
     "minigrid_train_frames_per_s": lambda a: train_frames_per_s(a, fast=False, overlap=False),
     "train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=False),
     "overlap_train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=True),
+    "learner_frames_per_s": learner_frames_per_s,
     "minigrid_reset_ms": lambda a: reset_ms(a, fast=False),
     "fast_reset_ms": lambda a: reset_ms(a, fast=True),
 }
@@ -136,6 +165,9 @@ def main(argv=None) -> dict:
         "train_over_fast_env": round(med["train_frames_per_s"] / med["fast_env_steps_per_s"], 3),
         "overlap_train_over_fast_env": round(med["overlap_train_frames_per_s"] / med["fast_env_steps_per_s"], 3),
         "overlap_speedup": round(med["overlap_train_frames_per_s"] / med["train_frames_per_s"], 2),
+        # The learner's own bound, and what a perfect overlap of env and learner would give.
+        "overlap_train_over_learner": round(med["overlap_train_frames_per_s"] / med["learner_frames_per_s"], 3),
+        "ideal_overlap_frames_per_s": round(min(med["fast_env_steps_per_s"], med["learner_frames_per_s"]), 1),
         "train_speedup_over_minigrid": round(med["train_frames_per_s"] / med["minigrid_train_frames_per_s"], 2),
         "reset_speedup": round(med["minigrid_reset_ms"] / med["fast_reset_ms"], 2),
         "runs": {name: [round(v, 3) for v in values] for name, values in runs.items()},
@@ -147,7 +179,8 @@ def main(argv=None) -> dict:
     }
     print(f"env-only steps/s: minigrid {med['minigrid_env_steps_per_s']:.0f}, fast {med['fast_env_steps_per_s']:.0f} "
           f"({result['fast_obs_speedup']:.1f}x); training frames/s: minigrid obs {med['minigrid_train_frames_per_s']:.0f}, "
-          f"fast {med['train_frames_per_s']:.0f}, fast+overlap {med['overlap_train_frames_per_s']:.0f}")
+          f"fast {med['train_frames_per_s']:.0f}, fast+overlap {med['overlap_train_frames_per_s']:.0f}; "
+          f"learner alone {med['learner_frames_per_s']:.0f}")
     print(json.dumps(result))
     return result
 
