@@ -13,7 +13,7 @@ distractors, closed (and optionally locked) doors, and one goal of one skill:
   locked door, and every door stays closed, so the skill opens doors on its way: what the planner
   commands inside GoToImpUnlock (`reachability.achievable_goals`).
 
-Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open|-Far]-v0``.
+Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open|-Far][-S{room}][-T{max_steps}]-v0``.
 """
 
 from __future__ import annotations
@@ -42,6 +42,10 @@ class LevelSpec:
     far: bool = False
     """The goal in any room reachable without passing a locked door, all doors closed."""
     room_size: int = 8
+    max_steps: int = 0
+    """Episode time limit, or 0: BabyAI's (4 x room_size^2 x rooms: 576 on 3x3 grids). The far
+    levels use 128, the commanded benchmark's budget: a 576-step limit spent most frames on
+    failed wandering (4 finished episodes per 2,560-frame rollout at 17% success)."""
 
     def __post_init__(self):
         if self.far and self.open_doors:
@@ -53,7 +57,8 @@ class LevelSpec:
         name += f"-L{self.locked}" if self.locked else ""
         name += "-Open" if self.open_doors else ""
         name += "-Far" if self.far else ""
-        return name + ("" if self.room_size == 8 else f"-S{self.room_size}") + "-v0"
+        name += "" if self.room_size == 8 else f"-S{self.room_size}"
+        return name + (f"-T{self.max_steps}" if self.max_steps else "") + "-v0"
 
 
 class GrammarInstr(ActionInstr):
@@ -73,7 +78,8 @@ class GrammarInstr(ActionInstr):
 class GrammarLevel(RoomGridLevel):
     def __init__(self, spec: LevelSpec, **kwargs):
         self.level = spec
-        super().__init__(num_rows=spec.rows, num_cols=spec.cols, room_size=spec.room_size, **kwargs)
+        super().__init__(num_rows=spec.rows, num_cols=spec.cols, room_size=spec.room_size,
+                         max_steps=spec.max_steps or None, **kwargs)
 
     def gen_mission(self):
         spec = self.level
@@ -164,21 +170,21 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
         [LevelSpec("goto", 1, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("goto", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
         [LevelSpec("goto", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("goto", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
+        [LevelSpec("goto", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
     "pickup": [
         [LevelSpec("pickup", distractors=n) for n in (0, 1, 3, 5, 7)],
         [LevelSpec("pickup", 1, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("pickup", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
         [LevelSpec("pickup", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("pickup", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
+        [LevelSpec("pickup", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
     "open": [
         [LevelSpec("open", 1, 2, distractors=n) for n in (0, 2, 5)],
         [LevelSpec("open", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("open", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
         [LevelSpec("open", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("open", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
+        [LevelSpec("open", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
     "unlock": [
         [LevelSpec("unlock", 1, 2, room_size=s) for s in (5, 6, 8)],  # small rooms first: key, door
@@ -186,7 +192,7 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
         [LevelSpec("unlock", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("unlock", 3, 3, distractors=n, locked=1, far=True) for n in (4, 9, 18)],
+        [LevelSpec("unlock", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
 }
 
