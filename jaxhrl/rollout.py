@@ -75,6 +75,7 @@ class RolloutCollector:
         table: dict[str, int] = {}  # mission -> row of the goal table
         table_rows = []
         rows_now = np.zeros(n, np.int32)  # each env's row; missions change only at episode starts
+        time_limit_ends = []  # (t, envs, final obs, carry rows): their values are one batch at the end
 
         for t in range(t_max):
             if t % self.recurrence == 0:
@@ -98,19 +99,19 @@ class RolloutCollector:
                 a = np.where(self.expert.drives & (expert_action[t] >= 0), expert_action[t], a)
                 self.taken = a
             step = self.vec.step(a)
-            r = step.reward.copy()
-            bootstrap = step.truncated & ~step.terminated
-            if bootstrap.any():  # time limit: the episode goes on in principle, so bootstrap
-                f_tokens, f_mask = trim(step.final_obs.tokens, step.final_obs.mask)
-                v_final = np.asarray(self.value(params, carry, step.final_obs.image, f_tokens, f_mask,
-                                                np.zeros(n, bool)))
-                r += self.gamma * v_final * bootstrap
+            bootstrap = np.flatnonzero(step.truncated & ~step.terminated)
+            if len(bootstrap):  # time limit: the episode goes on in principle, so bootstrap (below)
+                final = step.final_obs
+                time_limit_ends.append((t, bootstrap, final.image[bootstrap], final.tokens[bootstrap],
+                                        final.mask[bootstrap], jax.tree.map(lambda c: np.asarray(c)[bootstrap], carry)))
             ended = step.terminated | step.truncated
             image[t], reset[t], action[t], log_prob[t], value[t] = obs.image, self.reset, a, logp, v
-            reward[t], done[t] = r, ended
+            reward[t], done[t] = step.reward, ended
             self._record_episodes(step)
             self.obs, self.reset, self.carry = step.obs, ended, carry
 
+        if time_limit_ends:
+            reward += self.gamma * self._final_values(params, time_limit_ends, reward.shape)
         tokens, mask = trim(*map(np.stack, zip(*table_rows)))
         rows = vocab.bucket_length(len(table_rows), minimum=64)  # padded: few distinct shapes
         goal_tokens = np.zeros((rows, tokens.shape[1]), np.int32)
@@ -121,6 +122,26 @@ class RolloutCollector:
         carry = jax.tree.map(lambda *c: jnp.stack(c), *chunk_carries)
         return Rollout(image, goal_index, reset, action, log_prob, value, reward, done, carry,
                        goal_tokens, goal_mask, last_value, None if self.expert is None else expert_action)
+
+    def _final_values(self, params, ends, shape) -> np.ndarray:
+        """[T, N] values of the final observations of episodes cut by the time limit (0 elsewhere),
+        in one call: one network call per such step was ~15% of a GoToObj rollout."""
+        t_index = np.concatenate([np.full(len(envs_), t) for t, envs_, *_ in ends])
+        env_index = np.concatenate([envs_ for _, envs_, *_ in ends])
+        count = len(env_index)
+        size = vocab.bucket_length(count, minimum=64)  # padded: few distinct shapes to compile
+
+        def batch(k):
+            rows = np.concatenate([end[k] for end in ends])
+            return np.concatenate([rows, np.zeros((size - count, *rows.shape[1:]), rows.dtype)])
+
+        carry = tuple(np.concatenate([c, np.zeros((size - count, c.shape[1]), c.dtype)])
+                      for c in (np.concatenate(parts) for parts in zip(*(end[5] for end in ends))))
+        tokens, mask = trim(batch(3), batch(4))
+        v = np.asarray(self.value(params, carry, batch(2), tokens, mask, np.zeros(size, bool)))
+        out = np.zeros(shape, np.float32)
+        out[t_index, env_index] = v[:count]
+        return out
 
     def _record_episodes(self, step):
         for i in np.flatnonzero(step.terminated | step.truncated):
