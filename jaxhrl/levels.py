@@ -170,21 +170,24 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
         [LevelSpec("goto", 1, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("goto", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
         [LevelSpec("goto", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("goto", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
+        [LevelSpec("goto", 2, 2, distractors=5, far=True, max_steps=128)]  # one or two closed doors away
+        + [LevelSpec("goto", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
     "pickup": [
         [LevelSpec("pickup", distractors=n) for n in (0, 1, 3, 5, 7)],
         [LevelSpec("pickup", 1, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("pickup", 3, 3, distractors=n, locked=1) for n in (4, 9, 18)],
         [LevelSpec("pickup", 3, 3, distractors=n, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("pickup", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
+        [LevelSpec("pickup", 2, 2, distractors=5, far=True, max_steps=128)]  # one or two closed doors away
+        + [LevelSpec("pickup", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
     "open": [
         [LevelSpec("open", 1, 2, distractors=n) for n in (0, 2, 5)],
         [LevelSpec("open", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("open", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
         [LevelSpec("open", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("open", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
+        [LevelSpec("open", 2, 2, distractors=5, far=True, max_steps=128)]  # one or two closed doors away
+        + [LevelSpec("open", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
     "unlock": [
         [LevelSpec("unlock", 1, 2, room_size=s) for s in (5, 6, 8)],  # small rooms first: key, door
@@ -192,7 +195,8 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
         [LevelSpec("unlock", 2, 2, distractors=n) for n in (2, 5, 8)],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=k) for n, k in ((4, 0), (9, 1), (18, 2))],
         [LevelSpec("unlock", 3, 3, distractors=n, locked=1, open_doors=True) for n in (4, 9, 18)],
-        [LevelSpec("unlock", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
+        [LevelSpec("unlock", 2, 2, distractors=5, far=True, max_steps=128)]  # one or two closed doors away
+        + [LevelSpec("unlock", 3, 3, distractors=n, locked=1, far=True, max_steps=128) for n in (4, 9, 18)],
     ],
 }
 
