@@ -58,12 +58,11 @@ def env_only_steps_per_s(args: Args, fast: bool) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
-    """The training loop's collect/update cycle, minus evaluation and checkpoints."""
+def _ppo(args: Args, fast: bool):
+    """A fresh PPO state, its jitted update and a rollout collector, as the training loop builds them."""
     import jax
 
     from jaxhrl import learners
-    from jaxhrl.pipeline import training_steps
     from jaxhrl.rollout import RolloutCollector
     from jaxhrl.skill_training import SkillTrainConfig, build
     from jaxhrl.vecenv import VecEnv
@@ -74,6 +73,16 @@ def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
     vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast)
     collector = RolloutCollector(vec, act, value, cfg.ppo.num_steps, cfg.ppo.recurrence, cfg.net.memory,
                                  cfg.ppo.gamma, jax.random.key(args.seed))
+    return state, update, collector, args.num_envs * cfg.ppo.num_steps
+
+
+def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
+    """The training loop's collect/update cycle, minus evaluation and checkpoints."""
+    import jax
+
+    from jaxhrl.pipeline import training_steps
+
+    state, update, collector, frames_per_update = _ppo(args, fast)
     key = jax.random.key(args.seed + 1)
     steps = training_steps(state, collector, update, lambda i: jax.random.fold_in(key, i), overlap=overlap)
     jax.block_until_ready(next(steps))  # warm-up: compiles
@@ -81,7 +90,7 @@ def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
     for _ in range(args.train_updates):
         state, metrics = next(steps)
     jax.block_until_ready(metrics)
-    return args.train_updates * args.num_envs * cfg.ppo.num_steps / (time.perf_counter() - start)
+    return args.train_updates * frames_per_update / (time.perf_counter() - start)
 
 
 def learner_frames_per_s(args: Args) -> float:
@@ -90,17 +99,8 @@ def learner_frames_per_s(args: Args) -> float:
     loop's time per frame)."""
     import jax
 
-    from jaxhrl import learners
-    from jaxhrl.rollout import RolloutCollector
-    from jaxhrl.skill_training import SkillTrainConfig, build
-    from jaxhrl.vecenv import VecEnv
-
-    cfg = SkillTrainConfig(skill="goto", run_dir=pathlib.Path("unused"), env=args.env, view=args.view,
-                           seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs))
-    _, state, update, act, value = build(cfg)
-    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view)
-    rollout = RolloutCollector(vec, act, value, cfg.ppo.num_steps, cfg.ppo.recurrence, cfg.net.memory,
-                               cfg.ppo.gamma, jax.random.key(args.seed)).collect(state.params)
+    state, update, collector, frames_per_update = _ppo(args, fast=True)
+    rollout = collector.collect(state.params)
     key = jax.random.key(args.seed + 1)
     state, metrics = update(state, rollout, key)  # warm-up: compiles
     jax.block_until_ready(metrics)
@@ -108,7 +108,7 @@ def learner_frames_per_s(args: Args) -> float:
     for i in range(args.train_updates):
         state, metrics = update(state, rollout, jax.random.fold_in(key, i))
     jax.block_until_ready(metrics)
-    return args.train_updates * args.num_envs * cfg.ppo.num_steps / (time.perf_counter() - start)
+    return args.train_updates * frames_per_update / (time.perf_counter() - start)
 
 
 def reset_ms(args: Args, fast: bool) -> float:

@@ -28,8 +28,8 @@ from minigrid.utils import baby_ai_bot as bab
 
 from jaxhrl import envs, grammar
 from jaxhrl.commanded import BotTimeout, time_limit
-from jaxhrl.reachability import achievable_goals
 from jaxhrl.fast_bot import FastBabyAIBot
+from jaxhrl.reachability import achievable_goals
 from jaxhrl.teacher import lookup_in
 
 BOT_TIME_LIMIT = 2.0  # seconds per decision: a replan takes ~20 ms, 10x more on a crowded CPU

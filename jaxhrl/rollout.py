@@ -41,6 +41,35 @@ class EpisodeStats:
         return out
 
 
+@dataclasses.dataclass
+class _TimeLimitEnds:
+    """Final observations (and LSTM carries) of episodes cut by the time limit during a rollout,
+    valued in one network call at its end: one call per such step was ~15% of a GoToObj rollout."""
+
+    t: list = dataclasses.field(default_factory=list)
+    env: list = dataclasses.field(default_factory=list)
+    rows: list = dataclasses.field(default_factory=list)  # (image, tokens, mask, c, h) per step
+
+    def add(self, t: int, envs_cut: np.ndarray, final_obs, carry):
+        self.t.append(np.full(len(envs_cut), t))
+        self.env.append(envs_cut)
+        c, h = (np.asarray(x)[envs_cut] for x in carry)
+        self.rows.append((final_obs.image[envs_cut], final_obs.tokens[envs_cut], final_obs.mask[envs_cut], c, h))
+
+    def index(self):
+        """(t, env) index arrays of the cut episodes, in `values` order."""
+        return np.concatenate(self.t), np.concatenate(self.env)
+
+    def values(self, value, params) -> np.ndarray:
+        count = sum(len(e) for e in self.env)
+        size = vocab.bucket_length(count, minimum=64)  # padded: few distinct shapes to compile
+        image, tokens, mask, c, h = (
+            np.concatenate([*parts, np.zeros((size - count, *parts[0].shape[1:]), parts[0].dtype)])
+            for parts in zip(*self.rows))
+        tokens, mask = trim(tokens, mask)
+        return np.asarray(value(params, (c, h), image, tokens, mask, np.zeros(size, bool)))[:count]
+
+
 class RolloutCollector:
     """Collects `Rollout`s of ``num_steps`` x ``num_envs``; the live LSTM carry persists across them."""
 
@@ -75,7 +104,7 @@ class RolloutCollector:
         table: dict[str, int] = {}  # mission -> row of the goal table
         table_rows = []
         rows_now = np.zeros(n, np.int32)  # each env's row; missions change only at episode starts
-        time_limit_ends = []  # (t, envs, final obs, carry rows): their values are one batch at the end
+        cut = _TimeLimitEnds()  # episodes ended by the time limit: valued in one batch at the end
 
         for t in range(t_max):
             if t % self.recurrence == 0:
@@ -101,17 +130,15 @@ class RolloutCollector:
             step = self.vec.step(a)
             bootstrap = np.flatnonzero(step.truncated & ~step.terminated)
             if len(bootstrap):  # time limit: the episode goes on in principle, so bootstrap (below)
-                final = step.final_obs
-                time_limit_ends.append((t, bootstrap, final.image[bootstrap], final.tokens[bootstrap],
-                                        final.mask[bootstrap], jax.tree.map(lambda c: np.asarray(c)[bootstrap], carry)))
+                cut.add(t, bootstrap, step.final_obs, carry)
             ended = step.terminated | step.truncated
             image[t], reset[t], action[t], log_prob[t], value[t] = obs.image, self.reset, a, logp, v
             reward[t], done[t] = step.reward, ended
             self._record_episodes(step)
             self.obs, self.reset, self.carry = step.obs, ended, carry
 
-        if time_limit_ends:
-            reward += self.gamma * self._final_values(params, time_limit_ends, reward.shape)
+        if cut.t:
+            reward[cut.index()] += self.gamma * cut.values(self.value, params)
         tokens, mask = trim(*map(np.stack, zip(*table_rows)))
         rows = vocab.bucket_length(len(table_rows), minimum=64)  # padded: few distinct shapes
         goal_tokens = np.zeros((rows, tokens.shape[1]), np.int32)
@@ -122,26 +149,6 @@ class RolloutCollector:
         carry = jax.tree.map(lambda *c: jnp.stack(c), *chunk_carries)
         return Rollout(image, goal_index, reset, action, log_prob, value, reward, done, carry,
                        goal_tokens, goal_mask, last_value, None if self.expert is None else expert_action)
-
-    def _final_values(self, params, ends, shape) -> np.ndarray:
-        """[T, N] values of the final observations of episodes cut by the time limit (0 elsewhere),
-        in one call: one network call per such step was ~15% of a GoToObj rollout."""
-        t_index = np.concatenate([np.full(len(envs_), t) for t, envs_, *_ in ends])
-        env_index = np.concatenate([envs_ for _, envs_, *_ in ends])
-        count = len(env_index)
-        size = vocab.bucket_length(count, minimum=64)  # padded: few distinct shapes to compile
-
-        def batch(k):
-            rows = np.concatenate([end[k] for end in ends])
-            return np.concatenate([rows, np.zeros((size - count, *rows.shape[1:]), rows.dtype)])
-
-        carry = tuple(np.concatenate([c, np.zeros((size - count, c.shape[1]), c.dtype)])
-                      for c in (np.concatenate(parts) for parts in zip(*(end[5] for end in ends))))
-        tokens, mask = trim(batch(3), batch(4))
-        v = np.asarray(self.value(params, carry, batch(2), tokens, mask, np.zeros(size, bool)))
-        out = np.zeros(shape, np.float32)
-        out[t_index, env_index] = v[:count]
-        return out
 
     def _record_episodes(self, step):
         for i in np.flatnonzero(step.terminated | step.truncated):
