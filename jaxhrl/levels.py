@@ -11,9 +11,12 @@ distractors, closed (and optionally locked) doors, and one goal of one skill:
 * unlock: likewise a locked door, with its key in a room the agent reaches without passing it;
 * with ``far``: the goal (object or door) is in any room the agent reaches without passing a
   locked door, and every door stays closed, so the skill opens doors on its way: what the planner
-  commands inside GoToImpUnlock (`reachability.achievable_goals`).
+  commands inside GoToImpUnlock (`reachability.achievable_goals`);
+* with ``strict`` (pickup only, BabyAI's own ``PickupInstr(strict=True)``): picking up any other
+  object ends the episode as a failure, so a wrong pickup costs at once, not by the time limit.
 
-Levels are registered as ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open|-Far][-S{room}][-T{max_steps}]-v0``.
+Levels are registered as
+``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open|-Far][-S{room}][-T{max_steps}][-Strict]-v0``.
 """
 
 from __future__ import annotations
@@ -46,10 +49,15 @@ class LevelSpec:
     """Episode time limit, or 0: BabyAI's (4 x room_size^2 x rooms: 576 on 3x3 grids). The far
     levels use 128, the commanded benchmark's budget: a 576-step limit spent most frames on
     failed wandering (4 finished episodes per 2,560-frame rollout at 17% success)."""
+    strict: bool = False
+    """Pickup only: picking up another object fails the episode. Session 3's pickup, on
+    non-strict levels, spent its failures carrying wrong objects until the time limit."""
 
     def __post_init__(self):
         if self.far and self.open_doors:
             raise ValueError("far and open_doors exclude each other")
+        if self.strict and self.skill != "pickup":
+            raise ValueError("strict is for pickup levels")
 
     @property
     def env_id(self) -> str:
@@ -58,21 +66,26 @@ class LevelSpec:
         name += "-Open" if self.open_doors else ""
         name += "-Far" if self.far else ""
         name += "" if self.room_size == 8 else f"-S{self.room_size}"
-        return name + (f"-T{self.max_steps}" if self.max_steps else "") + "-v0"
+        name += f"-T{self.max_steps}" if self.max_steps else ""
+        return name + ("-Strict" if self.strict else "") + "-v0"
 
 
 class GrammarInstr(ActionInstr):
     """A BabyAI instruction for one grammar choice: success exactly when its verifier holds."""
 
-    def __init__(self, choice: grammar.Choice):
+    def __init__(self, choice: grammar.Choice, strict: bool = False):
         super().__init__()
-        self.choice = choice
+        self.choice, self.strict = choice, strict
 
     def surface(self, env):
         return self.choice.text
 
     def verify_action(self, action):
-        return "success" if verifiers.achieved(self.env, self.choice) else "continue"
+        if verifiers.achieved(self.env, self.choice):
+            return "success"
+        if self.strict and action == self.env.actions.pickup and self.env.carrying is not None:
+            return "failure"  # carrying something that is not the goal
+        return "continue"
 
 
 class GrammarLevel(RoomGridLevel):
@@ -124,7 +137,7 @@ class GrammarLevel(RoomGridLevel):
         self.check_objs_reachable()  # lets paths pass locked doors and blocking objects, hence:
         if spec.far and grammar.index(*choice) not in achievable_goals(self, spec.skill):
             raise RejectSampling("the goal is reachable only past a locked door or an object")
-        self.instrs = GrammarInstr(choice)
+        self.instrs = GrammarInstr(choice, spec.strict)
 
     def _rooms_reachable_without(self, start, blocked_doors):
         """(col, row) of rooms reachable from ``start`` through doors other than ``blocked_doors``."""
@@ -200,7 +213,8 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
     ],
 }
 
-for _scenes in SCENES.values():
-    for _scene in _scenes:
-        for _spec in _scene:
-            register(_spec)
+# A strict twin of every pickup level, for fine-tuning (`LevelSpec.strict`): ``...-Strict-v0``.
+STRICT_PICKUP = [dataclasses.replace(s, strict=True) for scene in SCENES["pickup"] for s in scene]
+
+for _spec in [spec for scenes in SCENES.values() for scene in scenes for spec in scene] + STRICT_PICKUP:
+    register(_spec)

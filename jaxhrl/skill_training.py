@@ -12,6 +12,7 @@ from typing import Literal
 import jax
 import numpy as np
 import tqdm
+from minigrid.core.actions import Actions
 
 from jaxhrl import agent, envs, learners, levels
 from jaxhrl.bot_expert import BotExpert
@@ -25,6 +26,17 @@ from jaxhrl.rollout import RolloutCollector
 from jaxhrl.vecenv import VecEnv
 
 SKILLS = ("goto", "open", "pickup", "unlock")
+
+
+@dataclasses.dataclass(frozen=True)
+class WarmStartConfig:
+    run: pathlib.Path | None = None
+    """Start a new run from the latest parameters of another run with the same --net (e.g.
+    skills/goto for pickup); the optimiser starts fresh and frames count from 0."""
+    pickup_bias: float = 0.0
+    """Added to the pickup action's logit bias after loading. Goto's weights, told "pick up the
+    X Y", walk up to X Y (89% of 2x2 far episodes) but never press pickup; +6 makes them do so
+    sometimes (6% success), which PPO then sharpens."""
 FLAT = "flat"  # the "skill" name of a flat baseline run (train/flat.py): one policy for the whole level
 
 
@@ -70,6 +82,7 @@ class SkillTrainConfig:
     a2c: learners.A2CConfig = learners.A2CConfig()
     net: NetworkConfig = NetworkConfig()
     curriculum: CurriculumConfig = CurriculumConfig()
+    warm_start: WarmStartConfig = WarmStartConfig()
 
     @property
     def learner(self):
@@ -79,6 +92,7 @@ class SkillTrainConfig:
 def config_to_json(cfg: SkillTrainConfig) -> dict:
     out = dataclasses.asdict(cfg)
     out["run_dir"] = str(cfg.run_dir)
+    out["warm_start"]["run"] = None if cfg.warm_start.run is None else str(cfg.warm_start.run)
     return out
 
 
@@ -89,6 +103,9 @@ def config_from_json(data: dict) -> SkillTrainConfig:
     data["a2c"] = learners.A2CConfig(**data["a2c"])
     data["curriculum"] = CurriculumConfig(**data.get("curriculum", {}))
     data["imitation"] = learners.ImitationConfig(**data.get("imitation", {}))
+    warm = dict(data.get("warm_start", {}))
+    warm["run"] = None if warm.get("run") is None else pathlib.Path(warm["run"])
+    data["warm_start"] = WarmStartConfig(**warm)
     data["net"] = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["net"].items()})
     return SkillTrainConfig(**data)
 
@@ -119,6 +136,23 @@ def build(cfg: SkillTrainConfig):
     return network, state, update, agent.make_act(network), agent.make_value(network)
 
 
+def read_config(run_dir) -> SkillTrainConfig:
+    return config_from_json(json.loads((pathlib.Path(run_dir) / "config.json").read_text()))
+
+
+def warm_start(state, cfg: SkillTrainConfig):
+    """``state`` with the parameters of ``cfg.warm_start.run``'s latest checkpoint, the pickup
+    logit bias raised by ``cfg.warm_start.pickup_bias``; optimiser state and step stay fresh."""
+    source = read_config(cfg.warm_start.run)
+    _, like, *_ = build(source)  # the source's own optimiser: its checkpoint restores into it
+    checkpointer = Checkpointer(pathlib.Path(cfg.warm_start.run) / "checkpoints")
+    params = checkpointer.restore(like)[0].params
+    checkpointer.close()
+    head = params["params"]["actor_out"]
+    head = {**head, "bias": head["bias"].at[int(Actions.pickup)].add(cfg.warm_start.pickup_bias)}
+    return state.replace(params={**params, "params": {**params["params"], "actor_out": head}})
+
+
 def train(cfg: SkillTrainConfig) -> dict:
     """Train until ``cfg.frames`` (or until the curriculum is done); returns the last metrics line.
 
@@ -132,6 +166,8 @@ def train(cfg: SkillTrainConfig) -> dict:
     host = {"frames": 0, "updates": 0, "episodes": {}, "curriculum": None}
     if cfg.resume and checkpointer.latest_step() is not None:
         state, host = checkpointer.restore(state)
+    elif cfg.warm_start.run is not None:
+        state = warm_start(state, cfg)
     (run_dir / "config.json").write_text(json.dumps(config_to_json(cfg), indent=2) + "\n")
     writer = MetricsWriter(run_dir, resume_frames=host["frames"] if cfg.resume else None)
     curriculum = None
@@ -235,7 +271,7 @@ def train(cfg: SkillTrainConfig) -> dict:
 def load_policy(run_dir):
     """(config, network, params, act) of a run's latest checkpoint, for evaluation."""
     run_dir = pathlib.Path(run_dir)
-    cfg = config_from_json(json.loads((run_dir / "config.json").read_text()))
+    cfg = read_config(run_dir)
     network, state, _, act, _ = build(cfg)
     checkpointer = Checkpointer(run_dir / "checkpoints")
     state, _ = checkpointer.restore(state)

@@ -148,3 +148,40 @@ def test_curriculum_run_logs_scene_and_level_and_resumes(tmp_path):
     assert out.returncode == 0, out.stderr
     lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert (lines[-1]["curriculum/scene"], lines[-1]["curriculum/level"]) == (0, 2)  # resumed where it was
+
+
+def test_warm_start_loads_another_runs_parameters_and_raises_the_pickup_bias(tmp_path, capsys):
+    import dataclasses
+
+    import jax
+    import numpy as np
+
+    from jaxhrl import skill_training
+    from jaxhrl.checkpoint import Checkpointer
+
+    sys.path.insert(0, str(ROOT / "train"))
+    import skills
+
+    source = tmp_path / "goto"
+    skills.main([*TINY, "--frames", "256", "--run-dir", str(source)])
+    warm = skill_training.WarmStartConfig(source, 2.5)
+    cfg = dataclasses.replace(skill_training.read_config(source), skill="pickup", run_dir=tmp_path / "p",
+                              warm_start=warm)
+    _, fresh, *_ = skill_training.build(cfg)
+    started = skill_training.warm_start(fresh, cfg)
+    saved = Checkpointer(source / "checkpoints").restore(fresh)[0].params
+    bias = np.asarray(saved["params"]["actor_out"]["bias"]).copy()
+    bias[3] += 2.5  # Actions.pickup
+    np.testing.assert_allclose(started.params["params"]["actor_out"]["bias"], bias, rtol=1e-6)
+    loaded = dict(jax.tree_util.tree_leaves_with_path(started.params))
+    for path, leaf in jax.tree_util.tree_leaves_with_path(saved):
+        if "actor_out" not in jax.tree_util.keystr(path):
+            np.testing.assert_array_equal(leaf, loaded[path])
+    assert int(started.step) == 0  # a fresh optimiser: frames count from 0
+    # the saved config records where it started; another --net is refused before anything is written
+    assert skill_training.config_from_json(skill_training.config_to_json(cfg)).warm_start.run == source
+    with pytest.raises(SystemExit) as exit_:
+        skills.main([*TINY, "--net.memory", "32", "--warm-start.run", str(source), 
+                     "--run-dir", str(tmp_path / "y")])
+    assert exit_.value.code == 2 and "--net" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()

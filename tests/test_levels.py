@@ -93,3 +93,40 @@ def test_far_levels_pose_goals_as_the_planner_commands_them(skill):
         else:
             other_room += not any(d is target for d in agent_room.doors)
     assert other_room >= 5  # the goal is usually behind closed doors
+
+
+def _pickup_in_front(env, obj):
+    """Puts ``obj`` in the cell the agent faces (cleared first) and picks it up."""
+    u = env.unwrapped
+    u.grid.set(*u.front_pos, obj)
+    obj.cur_pos = tuple(u.front_pos)
+    return env.step(u.actions.pickup)
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_strict_pickup_levels_fail_a_wrong_pickup_at_once(strict):
+    from minigrid.core.world_object import Ball, Box
+
+    spec = levels.SCENES["pickup"][0][0]  # one room, the goal alone
+    env = envs.make_env(levels.dataclasses.replace(spec, strict=strict).env_id)
+    assert env.spec.id.endswith("-Strict-v0") == strict
+    for seed in range(10):
+        envs.quiet_reset(env, seed)
+        if env.unwrapped.grid.get(*env.unwrapped.front_pos) is None:
+            break
+    goal = grammar.CHOICES[grammar.parse(env.mission)]
+    wrong = Box(goal.color) if goal.type != "box" else Ball(goal.color)
+    _, reward, terminated, _, _ = _pickup_in_front(env, wrong)
+    assert env.unwrapped.carrying is wrong and reward == 0 and terminated == strict
+    if strict:  # the right object still succeeds on a fresh episode
+        envs.quiet_reset(env, seed)
+        target = next(o for o in env.unwrapped.grid.grid
+                      if o is not None and (o.type, o.color) == (goal.type, goal.color))
+        env.unwrapped.grid.set(*target.cur_pos, None)
+        _, reward, terminated, _, _ = _pickup_in_front(env, target)
+        assert terminated and reward > 0
+
+
+def test_strict_is_only_for_pickup():
+    with pytest.raises(ValueError):
+        levels.LevelSpec("goto", strict=True)

@@ -13,7 +13,12 @@ import sys
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # runnable from a checkout
 
 from jaxhrl import cli, envs  # noqa: E402
-from jaxhrl.skill_training import SkillTrainConfig, config_from_json  # noqa: E402
+from jaxhrl.skill_training import (  # noqa: E402
+    SkillTrainConfig,
+    config_from_json,
+    network_config,
+    read_config,
+)
 
 
 def validate(cfg: SkillTrainConfig) -> SkillTrainConfig:
@@ -38,8 +43,18 @@ def validate(cfg: SkillTrainConfig) -> SkillTrainConfig:
             raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
     if cfg.view < 3 or cfg.view % 2 == 0:
         raise cli.UsageError(f"--view must be odd and >= 3, got {cfg.view}")
+    if cfg.warm_start.run is not None:
+        check_warm_start(cfg)
     cli.ensure_writable_dir(run_dir)
     return cfg
+
+
+def check_warm_start(cfg: SkillTrainConfig) -> None:
+    source = pathlib.Path(cfg.warm_start.run)
+    if not (source / "config.json").exists() or not (source / "checkpoints").is_dir():
+        raise cli.UsageError(f"--warm-start.run {str(source)!r} is no run folder (config.json, checkpoints)")
+    if network_config(read_config(source)) != network_config(cfg):
+        raise cli.UsageError(f"--warm-start.run {str(source)!r} has another --net or --obs than this run")
 
 
 def main(args=None) -> dict:
