@@ -17,6 +17,10 @@ distractors, closed (and optionally locked) doors, and one goal of one skill:
 
 Levels are registered as
 ``JaxHRL-{Skill}-{rows}x{cols}-N{distractors}[-L{locked}][-Open|-Far][-S{room}][-T{max_steps}][-Strict]-v0``.
+
+`ImpUnlockSkillLevel` (``JaxHRL-{Skill}-ImpUnlock-T128-v0``) is the test level itself,
+BabyAI-GoToImpUnlock's layout, with a random achievable goal of the skill as its mission: exactly
+what `benchmarks/skills.py` commands there, from the level's first state.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import gymnasium as gym
 from minigrid.core.constants import COLOR_NAMES
 from minigrid.envs.babyai.core.roomgrid_level import RejectSampling, RoomGridLevel
 from minigrid.envs.babyai.core.verifier import ActionInstr
+from minigrid.envs.babyai.goto import GoToImpUnlock
 
 from jaxhrl import grammar, verifiers
 from jaxhrl.reachability import achievable_goals
@@ -168,6 +173,27 @@ class GrammarLevel(RoomGridLevel):
         return others[:count]
 
 
+class ImpUnlockSkillLevel(GoToImpUnlock):
+    """GoToImpUnlock's grid (3x3 rooms, closed doors, one locked room and its key elsewhere, two
+    distractors a room) whose mission is a random goal of ``skill`` achievable from the start."""
+
+    def __init__(self, skill: str, max_steps: int = 128, **kwargs):
+        self.skill = skill
+        super().__init__(max_steps=max_steps, **kwargs)
+
+    def gen_mission(self):
+        self.carrying = None  # as GrammarLevel: reachability reads it before reset() clears it
+        super().gen_mission()
+        goals = achievable_goals(self, self.skill)
+        if not goals:
+            raise RejectSampling(f"no achievable {self.skill} goal")
+        self.instrs = GrammarInstr(grammar.CHOICES[self._rand_elem(goals)])
+
+
+def impunlock_env_id(skill: str) -> str:
+    return f"JaxHRL-{skill.capitalize()}-ImpUnlock-T128-v0"
+
+
 def register(spec: LevelSpec) -> str:
     if spec.env_id not in gym.registry:
         gym.register(id=spec.env_id, entry_point=GrammarLevel, kwargs={"spec": spec})
@@ -218,3 +244,6 @@ STRICT_PICKUP = [dataclasses.replace(s, strict=True) for scene in SCENES["pickup
 
 for _spec in [spec for scenes in SCENES.values() for scene in scenes for spec in scene] + STRICT_PICKUP:
     register(_spec)
+for _skill in SCENES:
+    if impunlock_env_id(_skill) not in gym.registry:
+        gym.register(id=impunlock_env_id(_skill), entry_point=ImpUnlockSkillLevel, kwargs={"skill": _skill})

@@ -130,3 +130,22 @@ def test_strict_pickup_levels_fail_a_wrong_pickup_at_once(strict):
 def test_strict_is_only_for_pickup():
     with pytest.raises(ValueError):
         levels.LevelSpec("goto", strict=True)
+
+
+@pytest.mark.parametrize("skill", grammar.SKILLS)
+def test_impunlock_levels_command_achievable_goals_in_the_test_levels_grid(skill):
+    import gymnasium as gym
+    from minigrid.envs.babyai.goto import GoToImpUnlock
+
+    from jaxhrl.reachability import achievable_goals
+
+    env = envs.make_env(levels.impunlock_env_id(skill))
+    stock = gym.make("BabyAI-GoToImpUnlock-v0").unwrapped
+    assert isinstance(env.unwrapped, GoToImpUnlock) and env.unwrapped.max_steps == 128
+    assert (env.unwrapped.width, env.unwrapped.height) == (stock.width, stock.height)
+    for seed in range(10):
+        envs.quiet_reset(env, seed)
+        goal = grammar.parse(env.mission)
+        assert grammar.CHOICES[goal].skill == skill and goal in achievable_goals(env, skill)
+        doors = [o for o in env.grid.grid if o is not None and o.type == "door"]
+        assert sum(d.is_locked for d in doors) == 1 and not any(d.is_open for d in doors)
