@@ -26,6 +26,7 @@ from jaxhrl.rollout import RolloutCollector
 from jaxhrl.vecenv import VecEnv
 
 SKILLS = ("goto", "open", "pickup", "unlock")
+FLAT = "flat"  # the "skill" name of a flat baseline run (train/flat.py): one policy for the whole level
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,9 +36,8 @@ class WarmStartConfig:
     skills/goto for pickup); the optimiser starts fresh and frames count from 0."""
     pickup_bias: float = 0.0
     """Added to the pickup action's logit bias after loading. Goto's weights, told "pick up the
-    X Y", walk up to X Y (89% of 2x2 far episodes) but never press pickup; +6 makes them do so
-    sometimes (6% success), which PPO then sharpens."""
-FLAT = "flat"  # the "skill" name of a flat baseline run (train/flat.py): one policy for the whole level
+    X Y", walk up to X Y (89% of 2x2 far episodes) but never press pickup; +6 makes them press
+    it (6% success, but on other objects too; PPO did not untangle that: skills/README.md)."""
 
 
 @dataclasses.dataclass(frozen=True)
