@@ -16,7 +16,7 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # runnable from a checkout
 
-from jaxhrl import cli, grammar  # noqa: E402
+from jaxhrl import cli, grammar, verifiers  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,15 +34,13 @@ def goal(env) -> grammar.Choice:
 
 
 def faced_goal(env, action: int) -> bool:
-    from jaxhrl import verifiers
-
     g = goal(env)
     return verifiers.achieved(env, grammar.index("goto", g.color, g.type))
 
 
 def picked_up_another(env, action: int) -> bool:
     u = env.unwrapped
-    front, g = u.grid.get(*u.front_pos), goal(env)
+    front, g = verifiers.front_cell(u), goal(env)
     return (action == u.actions.pickup and u.carrying is None and front is not None and front.can_pickup()
             and (front.type, front.color) != (g.type, g.color))
 

@@ -195,9 +195,13 @@ def impunlock_env_id(skill: str) -> str:
 
 
 def register(spec: LevelSpec) -> str:
-    if spec.env_id not in gym.registry:
-        gym.register(id=spec.env_id, entry_point=GrammarLevel, kwargs={"spec": spec})
-    return spec.env_id
+    return _register(spec.env_id, GrammarLevel, spec=spec)
+
+
+def _register(env_id: str, entry_point, **kwargs) -> str:
+    if env_id not in gym.registry:  # idempotent: gym warns on a second registration
+        gym.register(id=env_id, entry_point=entry_point, kwargs=kwargs)
+    return env_id
 
 
 # Scenes of rising difficulty per skill (the curriculum walks them in order): one room, then more
@@ -245,5 +249,4 @@ STRICT_PICKUP = [dataclasses.replace(s, strict=True) for scene in SCENES["pickup
 for _spec in [spec for scenes in SCENES.values() for scene in scenes for spec in scene] + STRICT_PICKUP:
     register(_spec)
 for _skill in SCENES:
-    if impunlock_env_id(_skill) not in gym.registry:
-        gym.register(id=impunlock_env_id(_skill), entry_point=ImpUnlockSkillLevel, kwargs={"skill": _skill})
+    _register(impunlock_env_id(_skill), ImpUnlockSkillLevel, skill=_skill)

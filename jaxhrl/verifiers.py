@@ -14,7 +14,8 @@ from __future__ import annotations
 from jaxhrl.grammar import CHOICES, Choice
 
 
-def _front(env):
+def front_cell(env):
+    """The object in the cell the agent faces (None: empty floor, or outside the grid)."""
     env = env.unwrapped
     x, y = env.front_pos
     if 0 <= x < env.width and 0 <= y < env.height:
@@ -32,10 +33,10 @@ def achieved(env, choice: Choice | int) -> bool:
         choice = CHOICES[choice]
     env_ = env.unwrapped
     if choice.skill == "goto":
-        return _is(_front(env_), choice.type, choice.color)
+        return _is(front_cell(env_), choice.type, choice.color)
     if choice.skill == "pickup":
         return _is(env_.carrying, choice.type, choice.color)
-    door = _front(env_)
+    door = front_cell(env_)
     opened = _is(door, "door", choice.color) and door.is_open
     if choice.skill == "open":
         return opened
