@@ -12,7 +12,7 @@ fi
 # its default build compiles ggml's AMX kernels, which segfault on the first decode on these
 # machines. So: build it once from the pinned sdist with AMX switched off and llama.cpp's unused
 # `common` library skipped (half the compile), keep the wheel in a cache outside the repo, and
-# install from that wheel on every later run (see shared/reference/llm-backends.md).
+# install from that wheel on every later run.
 LLAMA_VERSION=0.3.36
 # The wheel is built for this CPU (-march=native), so the cache folder is keyed by its flags.
 CPU_KEY=$(grep -m 1 '^flags' /proc/cpuinfo | md5sum | cut -c 1-12)

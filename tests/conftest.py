@@ -10,8 +10,8 @@ import pytest
 jax.config.update("jax_compilation_cache_dir", str(pathlib.Path(__file__).parents[1] / ".pytest_cache" / "jax"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
-from jaxhrl import agent
-from jaxhrl.networks import ActorCritic, NetworkConfig
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig
+from jaxhrl.rl import agent
 
 TINY_NET = NetworkConfig(id_embed=4, conv=(4, 8, 8), memory=16, word_embed=8, goal=16, head=16)
 VIEW = 7

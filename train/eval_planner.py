@@ -1,61 +1,6 @@
-"""Evaluate a trained planner run (with the skills it was trained with) on held-out episodes;
-the last line is one JSON object. ``--gif PATH`` also renders one episode as an animated GIF with
-the current (skill, goal) written on each frame.
+"""Evaluate a planner run on held-out episodes (jaxhrl-eval-planner). The code is in jaxhrl/programs/eval_planner.py."""
 
-Example: python train/eval_planner.py --run-dir runs/planner --episodes 200 --gif runs/planner/episode.gif
-"""
-
-from __future__ import annotations
-
-import dataclasses
-import json
-import pathlib
-import sys
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # runnable from a checkout
-
-from jaxhrl import cli  # noqa: E402
-
-
-@dataclasses.dataclass(frozen=True)
-class EvalConfig:
-    run_dir: pathlib.Path
-    """A run folder written by train/planner.py."""
-    episodes: int = 200
-    """Held-out episodes (seeds never used in training)."""
-    env: str | None = None
-    """Level to evaluate on; default: the level the run trained on (grid size may differ)."""
-    gif: pathlib.Path | None = None
-    """Also write one episode (held-out seed 0) as an animated GIF here."""
-    skills_dir: pathlib.Path | None = None
-    """Skills to run the planner with; default: the run's own."""
-
-
-def main(args=None) -> dict:
-    cfg = cli.parse(EvalConfig, args, description=__doc__)
-    cli.check_eval_args(cfg.run_dir, cfg.episodes, cfg.env, "planner")
-    from jaxhrl.gif import EpisodeRecorder
-    from jaxhrl.planner_eval import evaluate_planner, greedy_dqn
-    from jaxhrl.planner_training import load_planner
-    from jaxhrl.skill_set import load_skills
-
-    try:
-        train_cfg, params, q_values = load_planner(cfg.run_dir)
-    except FileNotFoundError:
-        cli.fail(f"{str(cfg.run_dir)!r} has no checkpoint yet")
-    skills = load_skills(cfg.skills_dir or train_cfg.skills_dir)
-    env_id = cfg.env or train_cfg.env
-    choose = greedy_dqn(q_values, params, train_cfg.mask_absent)
-    result = evaluate_planner(choose, env_id, cfg.episodes, skills, train_cfg.max_option_frames, train_cfg.gamma)
-    if cfg.gif is not None:
-        recorder = EpisodeRecorder()
-        evaluate_planner(choose, env_id, 1, skills, train_cfg.max_option_frames, train_cfg.gamma,
-                         max_parallel=1, on_step=recorder)
-        recorder.save(cfg.gif)
-    line = {"env": env_id, "episodes": cfg.episodes, **result}
-    print(json.dumps(line))
-    return line
-
+from jaxhrl.programs.eval_planner import main
 
 if __name__ == "__main__":
     main()

@@ -1,49 +1,6 @@
-"""Evaluate a trained skill run on held-out episodes; the last line is one JSON object.
+"""Evaluate a skill run on held-out episodes (jaxhrl-eval-skill). The code is in jaxhrl/programs/eval_skill.py."""
 
-Example: python train/eval_skill.py --run-dir runs/x --episodes 200
-"""
-
-from __future__ import annotations
-
-import dataclasses
-import json
-import pathlib
-import sys
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # runnable from a checkout
-
-from jaxhrl import cli  # noqa: E402
-
-
-@dataclasses.dataclass(frozen=True)
-class EvalConfig:
-    run_dir: pathlib.Path
-    """A run folder written by train/skills.py."""
-    episodes: int = 200
-    """Held-out episodes (seeds never used in training)."""
-    env: str | None = None
-    """Level to evaluate on; default: the level the run trained on."""
-    greedy: bool = False
-    """Argmax actions instead of sampling them from the policy."""
-
-
-def main(args=None) -> dict:
-    cfg = cli.parse(EvalConfig, args, description=__doc__)
-    cli.check_eval_args(cfg.run_dir, cfg.episodes, cfg.env, "skill")
-    from jaxhrl.evaluation import evaluate
-    from jaxhrl.skill_training import load_policy
-
-    try:
-        train_cfg, _, params, act = load_policy(cfg.run_dir)
-    except FileNotFoundError:
-        cli.fail(f"{str(cfg.run_dir)!r} has no checkpoint yet")
-    env_id = cfg.env or train_cfg.env
-    result = evaluate(act, params, env_id, cfg.episodes, train_cfg.net.memory, train_cfg.view, cfg.greedy,
-                      obs=train_cfg.obs)
-    line = {"env": env_id, "episodes": cfg.episodes, **result}
-    print(json.dumps(line))
-    return line
-
+from jaxhrl.programs.eval_skill import main
 
 if __name__ == "__main__":
     main()

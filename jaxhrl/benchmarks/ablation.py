@@ -1,0 +1,131 @@
+"""The method's ablation: the DQN planner taught by nobody, the LLM and the BabyAI bot, several
+seeds each, the same frame budget; success-rate and return curves in one PNG and a markdown table.
+
+Example: python benchmarks/ablation.py --frames 1000000 --seeds 1 2 3 --jobs 2
+Each (teacher, seed) is a train/planner.py run folder under --run-root; a finished run is not run
+again and a killed one resumes, so the command can simply be repeated. The last line is one JSON
+object of all figures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import shlex
+
+import numpy as np
+import tqdm
+
+from jaxhrl.runs import cli
+from jaxhrl.runs import grid as experiments  # noqa: E402
+
+PAPER = {"none": "pure DQN ~0.11", "llm": "LLM+DQN ~0.13-0.17", "bot": "-"}  # return at 1e6 frames
+
+
+@dataclasses.dataclass(frozen=True)
+class AblationConfig:
+    env: str = "BabyAI-GoToImpUnlock-v0"
+    teachers: tuple[str, ...] = ("none", "llm", "bot")
+    seeds: tuple[int, ...] = (1, 2, 3)
+    frames: int = 1_000_000
+    """Frame budget of every run."""
+    log_interval: int = 50_000
+    eval_episodes: int = 32
+    run_root: pathlib.Path = pathlib.Path("runs/ablation")
+    jobs: int = 2
+    """Runs at once (each then gets one XLA thread)."""
+    extra: str = ""
+    """Further train/planner.py flags for every run, as one string, e.g. --extra="--bonus 0.3"."""
+
+
+def _job(cfg: AblationConfig, teacher: str, seed: int) -> experiments.Job:
+    args = ("--env", cfg.env, "--teacher", teacher, "--seed", str(seed), "--frames", str(cfg.frames),
+            "--log-interval", str(cfg.log_interval), "--eval-episodes", str(cfg.eval_episodes), "--resume",
+            "--no-progress", *shlex.split(cfg.extra))
+    env = tuple(experiments.SINGLE_THREAD.items()) if cfg.jobs > 1 else ()
+    return experiments.Job(cfg.run_root / f"{teacher}-s{seed}", "jaxhrl.programs.planner", args, cfg.frames, env)
+
+
+def summarise(cfg: AblationConfig) -> dict:
+    out = {}
+    for teacher in cfg.teachers:
+        runs = [[json.loads(ln) for ln in (cfg.run_root / f"{teacher}-s{s}" / "metrics.jsonl").read_text().splitlines()]
+                for s in cfg.seeds]
+        final = [r[-1] for r in runs]
+        figure = lambda key: [f.get(key) for f in final]  # noqa: E731
+        out[teacher] = {
+            "seeds": list(cfg.seeds), "frames": final[0]["frames"],
+            "success_rate": figure("eval/success_rate"), "return_mean": figure("eval/return_mean"),
+            "success_rate_mean": float(np.mean(figure("eval/success_rate"))),
+            "success_rate_std": float(np.std(figure("eval/success_rate"))),
+            "return_mean_mean": float(np.mean(figure("eval/return_mean"))),
+            "return_mean_std": float(np.std(figure("eval/return_mean"))),
+            "fps_mean": float(np.mean([np.mean([ln["fps"] for ln in r]) for r in runs])),
+            "label_fraction": [f.get("teacher/label_fraction") for f in final],
+            "labels": [f.get("teacher/labels") for f in final],
+            "curves": {"frames": [ln["frames"] for ln in runs[0]],
+                       "success_rate": [[ln["eval/success_rate"] for ln in r] for r in runs],
+                       "return_mean": [[ln["eval/return_mean"] for ln in r] for r in runs]},
+        }
+    return out
+
+
+def plot(summary: dict, path: pathlib.Path, env: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for teacher, s in summary.items():
+        frames = np.array(s["curves"]["frames"])
+        for ax, key in zip(axes, ("success_rate", "return_mean")):
+            curves = np.array([c[: len(frames)] for c in s["curves"][key]], float)
+            mean = curves.mean(0)
+            ax.plot(frames, mean, label=f"teacher {teacher}")
+            ax.fill_between(frames, curves.min(0), curves.max(0), alpha=0.2)
+    for ax, title in zip(axes, ("held-out success rate", "held-out return")):
+        ax.set_xlabel("frames")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        ax.set_title(f"{env}: {title}")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def table(summary: dict) -> str:
+    rows = ["| teacher | seeds | frames | success (mean ± std) | return (mean ± std) | paper (return) | fps | labels |",
+            "|---|---|---|---|---|---|---|---|"]
+    for teacher, s in summary.items():
+        labels = "-" if s["labels"][0] is None else "/".join(str(int(x)) for x in s["labels"])
+        rows.append(f"| {teacher} | {len(s['seeds'])} | {s['frames']:,} | {s['success_rate_mean']:.3f} ± "
+                    f"{s['success_rate_std']:.3f} | {s['return_mean_mean']:.3f} ± {s['return_mean_std']:.3f} | "
+                    f"{PAPER.get(teacher, '-')} | {s['fps_mean']:.0f} | {labels} |")
+    return "\n".join(rows) + "\n"
+
+
+def main(args=None) -> dict:
+    cfg = cli.parse(AblationConfig, args, description=__doc__)
+    if cfg.frames <= 0 or cfg.jobs <= 0 or not cfg.seeds:
+        cli.fail("--frames and --jobs must be positive and --seeds non-empty")
+    if not set(cfg.teachers) <= {"none", "llm", "bot"}:
+        cli.fail(f"--teachers must be among none, llm, bot; got {' '.join(cfg.teachers)}")
+    cfg.run_root.mkdir(parents=True, exist_ok=True)
+    jobs = [_job(cfg, t, s) for s in cfg.seeds for t in cfg.teachers]
+    with tqdm.tqdm(total=len(jobs), desc="runs") as bar:
+        bar.update(sum(experiments.finished(j) for j in jobs))
+        experiments.run_local(jobs, cfg.jobs, on_done=lambda job: bar.update(1))
+    summary = summarise(cfg)
+    plot(summary, cfg.run_root / "ablation.png", cfg.env)
+    (cfg.run_root / "ablation.md").write_text(table(summary))
+    print(table(summary))
+    figures = {t: {k: v for k, v in s.items() if k != "curves"} for t, s in summary.items()}
+    (cfg.run_root / "results.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps({"env": cfg.env, **figures}))
+    return figures
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,71 @@
+"""The BabyAI bot, with its search made linear, and the wall-clock guard every bot loop runs under
+(its ``replan`` loops forever on some GoToImpUnlock seeds). Used by the bot expert, the oracle
+and the commanded benchmark."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+
+from minigrid.utils.baby_ai_bot import BabyAIBot
+
+
+class BotTimeout(BaseException):  # not Exception: the bot must not swallow it
+    pass
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float):
+    """Raise BotTimeout if the body runs longer than ``seconds`` (SIGALRM: main thread only)."""
+
+    def handler(signum, frame):
+        # Re-armed before raising: if the exception lands somewhere that swallows it (a GC or
+        # __del__ callback prints "Exception ignored" and carries on), it fires again shortly.
+        signal.setitimer(signal.ITIMER_REAL, 0.05)
+        raise BotTimeout
+
+    old = signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+class FastBabyAIBot(BabyAIBot):
+    """minigrid's BabyAIBot with its breadth-first search's queue popped by index instead of
+    ``queue = queue[1:]`` (a copy per pop: quadratic, half of the bot's time on 22x22 grids).
+    Same visiting order, same paths, same actions (tested against the original)."""
+
+    def _breadth_first_search(self, initial_states, accept_fn, ignore_blockers):
+        self.bfs_counter += 1
+        queue = [(state, None) for state in initial_states]
+        grid = self.mission.unwrapped.grid
+        previous_pos = dict()
+        head = 0
+        while head < len(queue):
+            state, prev_pos = queue[head]
+            head += 1
+            i, j, di, dj = state
+            if (i, j) in previous_pos:
+                continue
+            self.bfs_step_counter += 1
+            cell = grid.get(i, j)
+            previous_pos[(i, j)] = prev_pos
+            if accept_fn((i, j), cell):
+                path, pos = [], (i, j)
+                while pos:
+                    path.append(pos)
+                    pos = previous_pos[pos]
+                return path, (i, j), previous_pos
+            if not self.vis_mask[i, j]:  # not observed: not expanded
+                continue
+            if cell:
+                if cell.type == "wall" or (cell.type == "door" and not cell.is_open):
+                    continue
+                if cell.type != "door" and not ignore_blockers:
+                    continue
+            for k, l in [(di, dj), (dj, di), (-dj, -di), (-di, -dj)]:  # straight ahead first
+                queue.append(((i + k, j + l, k, l), (i, j)))
+        return None, None, previous_pos

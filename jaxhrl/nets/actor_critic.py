@@ -1,0 +1,209 @@
+"""The BabyAI "basic" actor-critic as pure Flax (Linen) modules.
+
+Two formulation choices come from measurements on a 2-core CPU (docs/design.md):
+
+* 2x2 convolutions are written as "four shifted slices, concatenated, then Dense" (`Conv2x2`).
+  XLA:CPU convolutions inside ``lax.scan`` (our PPO epochs/minibatches) are 5-35x slower than
+  outside it; the patch form is numerically the same conv and fast in and out of loops.
+* The goal GRU runs once per *distinct* mission (a table gathered by a per-frame index), not per
+  frame: the goal is constant within an episode, and the per-frame GRU dominated a prototype's
+  update. Acting runs it on the step's missions, trimmed to a bucketed length.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxhrl.env import vocab
+
+NUM_ACTIONS = 7  # left, right, forward, pickup, drop, toggle, done
+NUM_OBJECT_IDS, NUM_COLOR_IDS, NUM_STATE_IDS = 11, 6, 3  # minigrid's id ranges
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    id_embed: int = 0
+    """Embedding width of each of the object, colour and state ids (concatenated: 3x), or 0:
+    one-hot ids (20 channels) straight into the first conv (the default: faster here, and an
+    embedding followed by a linear conv is a low-rank case of it; docs/design.md)."""
+    conv: tuple[int, ...] = (16, 32, 64)
+    """Channels of the three 2x2 convs (max-pool 2 after the first), as in BabyAI's basic model."""
+    memory: int = 128
+    """LSTM units (the original used the image size, 576 at 11x11: ~7x the LSTM FLOPs)."""
+    word_embed: int = 32
+    """Word embedding width of the goal encoder."""
+    goal: int = 128
+    """Goal GRU units."""
+    head: int = 64
+    """Hidden units of the actor and critic heads."""
+    film: bool = False
+    """Also condition the image features on the goal before the memory (FiLM: per-channel scale
+    and shift of the last conv's output from the goal embedding, as BabyAI's own models do). Off:
+    rl-starter-files' / the paper's basic model, where the goal only meets the LSTM's output."""
+    state_ids: int = NUM_STATE_IDS
+    """Ids of the state channel: 3 in minigrid's encoding; the full observation (FullyObsWrapper
+    style, `envs.full_image`) writes the agent's direction 0..3 there, so it needs 4."""
+
+
+class Conv2x2(nn.Module):
+    """VALID 2x2 convolution as shifted slices + Dense (see module docstring for why)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x):  # [B, W, H, C] -> [B, W-1, H-1, features]
+        patches = jnp.concatenate(
+            [x[:, :-1, :-1], x[:, :-1, 1:], x[:, 1:, :-1], x[:, 1:, 1:]], axis=-1
+        )
+        return nn.Dense(self.features)(patches)
+
+
+def max_pool2(x):
+    """2x2 max-pool, stride 2, floor (drops an odd last row/column like PyTorch's MaxPool2d)."""
+    b, w, h, c = x.shape
+    x = x[:, : w // 2 * 2, : h // 2 * 2]
+    return x.reshape(b, w // 2, 2, h // 2, 2, c).max(axis=(2, 4))
+
+
+class ImageEncoder(nn.Module):
+    """uint8 ids [B, V, V, 3] -> features [B, F]; the ids are embedded, not fed as numbers."""
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, image, goal=None):
+        """``goal`` [B, G]: FiLM-modulates the last conv's channels (only with cfg.film)."""
+        image = image.astype(jnp.int32)
+        e = self.cfg.id_embed
+        sizes = {"object": NUM_OBJECT_IDS, "color": NUM_COLOR_IDS, "state": self.cfg.state_ids}
+        if e:
+            parts = [nn.Embed(n, e, name=name)(image[..., c]) for c, (name, n) in enumerate(sizes.items())]
+        else:
+            parts = [jax.nn.one_hot(image[..., c], n) for c, n in enumerate(sizes.values())]
+        x = jnp.concatenate(parts, axis=-1)  # [B, V, V, 3e] or [B, V, V, 20]
+        for i, features in enumerate(self.cfg.conv):
+            x = Conv2x2(features)(x)
+            if goal is not None and i == len(self.cfg.conv) - 1:
+                scale, shift = jnp.split(nn.Dense(2 * features, name="film")(goal), 2, axis=-1)
+                x = x * (1.0 + scale[:, None, None]) + shift[:, None, None]
+            x = nn.relu(x)
+            if i == 0:
+                x = max_pool2(x)
+        return x.reshape(x.shape[0], -1)
+
+
+class GoalEncoder(nn.Module):
+    """Masked GRU over mission tokens [U, L] (+ mask) -> final hidden state [U, goal]."""
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, tokens, mask):
+        words = nn.Embed(vocab.VOCAB_SIZE, self.cfg.word_embed)(tokens)  # [U, L, E]
+        cell = nn.GRUCell(self.cfg.goal)
+        # Padding leaves the state unchanged, so the result does not depend on padded length.
+        scan = nn.scan(
+            _masked_step, variable_broadcast="params", split_rngs={"params": False},
+            in_axes=1, out_axes=1,
+        )
+        h0 = jnp.zeros((tokens.shape[0], self.cfg.goal))
+        h, _ = scan(cell, h0, (words, mask))
+        return h
+
+
+def _masked_step(cell, h, xs):
+    x, m = xs
+    new_h, _ = cell(h, x)
+    return jnp.where(m[:, None], new_h, h), None
+
+
+class _Gate(nn.Module):
+    """One gate's kernel (and bias) under the names flax's `OptimizedLSTMCell` uses, so checkpoints
+    written with that cell load unchanged."""
+
+    features: int
+    use_bias: bool
+    kernel_init: Callable
+
+    @nn.compact
+    def __call__(self, in_features: int):
+        kernel = self.param("kernel", self.kernel_init, (in_features, self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,)) if self.use_bias else None
+        return kernel, bias
+
+
+class _LSTMWeights(nn.Module):
+    """Concatenated (i, f, g, o) input and recurrent weights of an LSTM, `OptimizedLSTMCell`'s init."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, in_features: int):
+        gates = "ifgo"
+        w_in = [_Gate(self.features, False, nn.initializers.lecun_normal(), name=f"i{g}")(in_features)[0]
+                for g in gates]
+        hidden = [_Gate(self.features, True, nn.initializers.orthogonal(), name=f"h{g}")(self.features)
+                  for g in gates]
+        return (jnp.concatenate(w_in, -1), jnp.concatenate([k for k, _ in hidden], -1),
+                jnp.concatenate([b for _, b in hidden], -1))
+
+
+class ResetLSTM(nn.Module):
+    """LSTM over time [T, B, D] whose carry is zeroed where ``reset`` [T, B] starts an episode.
+
+    The input projection of all T x B frames is one matmul before the time scan; only the
+    recurrent [B, M] x [M, 4M] product runs per step. Inside the scan the input projection was
+    64-row matmuls, the PPO update's largest cost (same numbers as `nn.OptimizedLSTMCell`,
+    whose parameter names and init this keeps).
+    """
+
+    features: int
+
+    @nn.compact
+    def __call__(self, carry, xs):
+        x, reset = xs
+        w_in, w_hidden, bias = _LSTMWeights(self.features, name="OptimizedLSTMCell_0")(x.shape[-1])
+        x_proj = jnp.dot(x, w_in) + bias  # [T, B, 4M], outside the loop
+
+        def step(carry, inputs):
+            gates_x, reset_t = inputs
+            c, h = jax.tree.map(lambda v: jnp.where(reset_t[:, None], 0.0, v), carry)
+            i, f, g, o = jnp.split(gates_x + jnp.dot(h, w_hidden), 4, axis=-1)
+            c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
+            h = jax.nn.sigmoid(o) * jnp.tanh(c)
+            return (c, h), h
+
+        return jax.lax.scan(step, carry, (x_proj, reset))
+
+    @staticmethod
+    def initial_carry(batch: int, features: int):
+        zeros = jnp.zeros((batch, features))
+        return zeros, zeros
+
+
+class ActorCritic(nn.Module):
+    """The skill network. `__call__` unrolls [T, B] frames from ``carry``.
+
+    Inputs: image [T, B, V, V, 3] uint8, goal table tokens/mask [U, L], goal_index [T, B] into
+    that table, reset [T, B] bool. Returns (carry, logits [T, B, 7], value [T, B]).
+    """
+
+    cfg: NetworkConfig = NetworkConfig()
+
+    @nn.compact
+    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset):
+        t, b = image.shape[:2]
+        goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
+        film = goal.reshape(t * b, -1) if self.cfg.film else None
+        features = ImageEncoder(self.cfg)(image.reshape(t * b, *image.shape[2:]), film)
+        features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
+        carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
+        x = jnp.concatenate([memory, goal], axis=-1)
+        logits = nn.Dense(NUM_ACTIONS, name="actor_out")(nn.tanh(nn.Dense(self.cfg.head, name="actor")(x)))
+        value = nn.Dense(1, name="critic_out")(nn.tanh(nn.Dense(self.cfg.head, name="critic")(x)))
+        return carry, logits, value[..., 0]

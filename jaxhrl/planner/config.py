@@ -1,0 +1,77 @@
+"""Configs of the planner programs: training the DQN planner, and evaluating a fixed planner
+(bot oracle, LLM, human) that needs no training."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Literal
+
+from jaxhrl.nets.planner import PlannerNetConfig
+from jaxhrl.planner import dqn
+from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
+from jaxhrl.teachers.cache import LLMConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerTrainConfig:
+    run_dir: pathlib.Path = pathlib.Path("runs/planner")
+    """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json, the label cache."""
+    env: str = "BabyAI-GoToImpUnlock-v0"
+    """Level (any BabyAI level, any grid size)."""
+    teacher: Literal["llm", "bot", "none"] = "llm"
+    """Who labels planner states for the agreement bonus: the LLM, the BabyAI-bot oracle, nobody."""
+    frames: int = 200_000
+    """Environment frames to train for (every frame a skill executes counts)."""
+    seed: int = 1
+    num_envs: int = 16
+    """Envs stepped in parallel (each runs its own option)."""
+    max_option_frames: int = 64
+    """Frames after which an option that has not reached its subgoal is ended."""
+    gamma: float = 0.99
+    """Discount per frame (an option of k frames discounts by gamma^k)."""
+    mask_absent: bool = True
+    """Never choose goals naming an object or door that is not in the grid."""
+    bonus: float = 0.1
+    """lambda: the agreement bonus is lambda * mean(skill, colour, type match), env rewards <= 1."""
+    bonus_anneal_frames: int = 0
+    """If > 0, lambda decays linearly to 0 over this many frames."""
+    literal_bonus: bool = False
+    """The paper's variant: compare the label with the DQN's current greedy choice for the sampled
+    state instead of the transition's taken choice."""
+    query_interval: int = 160
+    """At most one new teacher query per this many frames of each env (the paper's query interval)."""
+    skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
+    """Folder with the four frozen skills (train/skills.py run folders)."""
+    log_interval: int = 20_000
+    """Frames between log lines; each comes with a greedy held-out evaluation and a checkpoint."""
+    eval_episodes: int = 32
+    """Held-out evaluation episodes per log interval."""
+    resume: bool = False
+    """Continue from the latest checkpoint in run_dir (its saved config wins, except frames)."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
+    dqn: dqn.DQNConfig = dqn.DQNConfig()
+    net: PlannerNetConfig = PlannerNetConfig()
+    llm: LLMConfig = LLMConfig()
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedPlannerConfig:
+    planner: Literal["bot", "llm", "human"]
+    """bot: the BabyAI-bot oracle; llm: the LLM asked at every decision; human: you, in the terminal."""
+    env: str = "BabyAI-GoToImpUnlock-v0"
+    """Level (any BabyAI level, any grid size)."""
+    eval_episodes: int = 32
+    """Held-out evaluation episodes."""
+    skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
+    """Folder with the four frozen skills (skill run folders)."""
+    max_option_frames: int = 64
+    """Frames after which an option that has not reached its subgoal is ended."""
+    query_interval: int = 160
+    """llm: the longest an option may run before the LLM is asked again (the paper's interval)."""
+    gamma: float = 0.99
+    """Discount per frame, for the reported return."""
+    run_dir: pathlib.Path = pathlib.Path("runs/planner-fixed")
+    """llm, human: folder of the label cache (llm_labels.sqlite) and the human planner's pictures."""
+    llm: LLMConfig = LLMConfig()

@@ -1,0 +1,137 @@
+"""Double DQN over options, as pure jitted functions (the replay buffer lives on the host).
+
+Transitions are option-level (SMDP): the target is ``r + bonus + d * Q_target(s', a*)`` with
+``r = sum_t gamma^t r_t`` over the option, ``d = gamma^k`` (0 where the episode terminated) and
+``a* = argmax_a Q_online(s', a)`` over the choices valid in s' (double Q-learning). The teacher's
+bonus is ``lam * mean(skill, colour, type match)`` between the label and the transition's taken
+choice (or, with ``literal``, the paper's variant: the online network's current greedy choice).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax.training.train_state import TrainState
+
+from jaxhrl.env import grammar
+from jaxhrl.nets.planner import PlannerNet
+
+NEG = -1e9  # Q of a masked choice
+
+
+@dataclasses.dataclass(frozen=True)
+class DQNConfig:
+    lr: float = 3e-4
+    """Adam learning rate."""
+    batch_size: int = 32
+    buffer_size: int = 50_000
+    """Replay capacity in options (1e6 frames are about 30-50k options)."""
+    warmup: int = 500
+    """Options in the buffer before the first gradient step."""
+    updates_per_option: float = 1.0
+    """Gradient steps per finished option after warm-up (fractions accumulate: 0.5 = one per two)."""
+    n_step: int = 1
+    """Options combined into one transition (n-step returns over options)."""
+    double_q: bool = True
+    target_tau: float = 0.005
+    """Polyak factor of the target network per gradient step (used when target_period is 0)."""
+    target_period: int = 0
+    """If > 0: copy the online network into the target every this many gradient steps."""
+    huber_delta: float = 1.0
+    max_grad_norm: float = 10.0
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    eps_fraction: float = 0.25
+    """Fraction of the frame budget over which epsilon decays linearly."""
+
+
+class DQNState(TrainState):
+    target_params: dict = None
+
+
+class Batch(NamedTuple):
+    grid: jax.Array  # [B, W, H, 6] uint8
+    tokens: jax.Array  # [B, L] int32
+    mask: jax.Array  # [B, L] bool
+    valid: jax.Array  # [B, 48] bool
+    action: jax.Array  # [B] int32
+    reward: jax.Array  # [B] float32
+    discount: jax.Array  # [B] float32: gamma^k, 0 where terminated
+    next_grid: jax.Array  # [B, W, H, 6]
+    next_valid: jax.Array  # [B, 48]
+
+
+def match_matrix() -> np.ndarray:
+    """[48, 48] float32: mean of (skill, colour, type) equalities between two choices."""
+    c = grammar.CHOICES
+    return np.array([[(a.skill == b.skill) + (a.color == b.color) + (a.type == b.type) for b in c]
+                     for a in c], np.float32) / 3.0
+
+
+def init_dqn_state(net: PlannerNet, cfg: DQNConfig, grid_shape, key) -> DQNState:
+    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
+
+    def create(key):
+        params = net.init(key, jnp.zeros((1, *grid_shape), jnp.uint8), jnp.ones((1, 4), jnp.int32),
+                          jnp.ones((1, 4), bool))
+        state = DQNState.create(apply_fn=net.apply, params=params, tx=tx,
+                                target_params=jax.tree.map(jnp.copy, params))  # own buffers: both donated
+        return state.replace(step=jnp.zeros((), jnp.int32))
+
+    return jax.device_put(jax.jit(create)(key), jax.devices()[0])  # jitted: see agent.init_train_state
+
+
+def masked(q, valid):
+    return jnp.where(valid, q, NEG)
+
+
+def make_q_values(net: PlannerNet):
+    """Jitted ``q(params, grid, tokens, mask, valid) -> [B, 48]`` with invalid choices at NEG."""
+    return jax.jit(lambda params, grid, tokens, mask, valid: masked(net.apply(params, grid, tokens, mask), valid))
+
+
+def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
+    """Jitted ``update(state, batch, label, has_label, lam, literal) -> (state, metrics)``."""
+    matches = jnp.asarray(match_matrix())
+
+    def update(state: DQNState, batch: Batch, label, has_label, lam, literal):
+        q_next_target = net.apply(state.target_params, batch.next_grid, batch.tokens, batch.mask)
+        if cfg.double_q:
+            q_next_online = net.apply(state.params, batch.next_grid, batch.tokens, batch.mask)
+            best = jnp.argmax(masked(q_next_online, batch.next_valid), -1)
+            bootstrap = jnp.take_along_axis(q_next_target, best[:, None], -1)[:, 0]
+        else:
+            bootstrap = masked(q_next_target, batch.next_valid).max(-1)
+
+        def loss_fn(params):
+            q = net.apply(params, batch.grid, batch.tokens, batch.mask)
+            greedy = jnp.argmax(masked(jax.lax.stop_gradient(q), batch.valid), -1)
+            compared = jnp.where(literal, greedy, batch.action)
+            bonus = lam * has_label * matches[compared, jnp.maximum(label, 0)]
+            target = batch.reward + bonus + batch.discount * bootstrap
+            q_taken = jnp.take_along_axis(q, batch.action[:, None], -1)[:, 0]
+            loss = optax.huber_loss(q_taken, jax.lax.stop_gradient(target), delta=cfg.huber_delta).mean()
+            return loss, {"loss": loss, "q_taken": q_taken.mean(), "bonus": bonus.mean(),
+                          "target": target.mean()}
+
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
+        state = state.apply_gradients(grads=grads)
+        if cfg.target_period > 0:
+            refresh = state.step % cfg.target_period == 0
+            target = jax.tree.map(lambda t, p: jnp.where(refresh, p, t), state.target_params, state.params)
+        else:
+            target = optax.incremental_update(state.params, state.target_params, cfg.target_tau)
+        metrics["grad_norm"] = optax.global_norm(grads)
+        return state.replace(target_params=target), metrics
+
+    return jax.jit(update, donate_argnums=0)
+
+
+def epsilon(cfg: DQNConfig, frames: int, total_frames: int) -> float:
+    progress = min(1.0, frames / max(1.0, cfg.eps_fraction * total_frames))
+    return cfg.eps_start + progress * (cfg.eps_end - cfg.eps_start)

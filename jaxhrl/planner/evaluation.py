@@ -1,0 +1,108 @@
+"""Held-out evaluation of any planner over options, and the planners that need no learning.
+
+A planner is a function ``choose(runner, idx) -> choices`` for the envs ``idx`` of an
+`OptionRunner` that wait for a decision (their envs are in the decision state).
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from jaxhrl.env import envs, vocab
+from jaxhrl.env.vecenv import VecEnv
+from jaxhrl.planner.options import OptionRunner
+from jaxhrl.teachers import bot as bot_oracle
+
+
+def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_frames: int, gamma: float,
+                     max_parallel: int = 16, key=None, on_step=None, fast: bool = True) -> dict:
+    """Episodes with seeds ``eval_seed(0 .. episodes-1)`` (env k plays episodes k, k+E, ...).
+
+    Returns success_rate, return_mean, options_mean (options per episode) and
+    subgoal_rate (fraction of options whose verifier fired). ``on_step(runner)`` is called
+    after every frame (the GIF writer uses it)."""
+    width = min(episodes, max_parallel)
+    vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), skills.view, fast=fast,
+                 keep_final_grids=True)
+    runner = OptionRunner(vec, skills, skills.params, max_option_frames, gamma,
+                          jax.random.key(0) if key is None else key)
+    results, options, achieved = {}, np.zeros(width, np.int64), []
+    while len(results) < episodes:
+        idx = runner.pending()
+        if len(idx):
+            runner.set_choices(idx, choose(runner, idx))
+        episode_ids = (vec.episodes - 1) * width + np.arange(width)
+        for end in runner.step():
+            options[end.env] += 1
+            achieved.append(end.achieved)
+            if end.terminated or end.truncated:
+                ep = int(episode_ids[end.env])
+                if ep < episodes:
+                    results[ep] = (end.success, end.episode_return, options[end.env])
+                options[end.env] = 0
+        if on_step is not None:
+            on_step(runner)
+    values = [results[e] for e in range(episodes)]
+    return {
+        "success_rate": float(np.mean([v[0] for v in values])),
+        "return_mean": float(np.mean([v[1] for v in values])),
+        "options_mean": float(np.mean([v[2] for v in values])),
+        "subgoal_rate": float(np.mean(achieved)) if achieved else 0.0,
+    }
+
+
+def greedy_choices(runner, q_values, params, mask_absent: bool = True):
+    """([N] greedy choices, [N, 48] valid choices) for every env of ``runner`` (all envs: one
+    shape, one compile)."""
+    obs = runner.observations(np.arange(runner.vec.num_envs))
+    tokens, mask = vocab.trim(obs.tokens, obs.mask)
+    valid = obs.valid if mask_absent else np.ones_like(obs.valid)
+    return np.asarray(q_values(params, obs.grid, tokens, mask, valid)).argmax(-1), valid
+
+
+def greedy_dqn(q_values, params, mask_absent: bool = True):
+    """The DQN planner's greedy ``choose``."""
+
+    def choose(runner, idx):
+        return greedy_choices(runner, q_values, params, mask_absent)[0][idx]
+
+    return choose
+
+
+def bot_planner():
+    """The BabyAI-bot oracle as a planner. Where the bot gives no mappable answer (done, failed,
+    timed out) the env keeps its previous choice; at an episode's start it falls back to the
+    nearest useful door, and to choice 0 if there is none."""
+    previous: dict[int, int] = {}
+
+    def choose(runner, idx):
+        out = []
+        for i in idx:
+            env = runner.vec.envs[i]
+            choice = bot_oracle.bot_choice(env)
+            if choice is None:
+                first = env.step_count == 0
+                choice = (bot_oracle.nearest_useful_door(env) if first else previous.get(int(i))) or 0
+            previous[int(i)] = choice
+            out.append(choice)
+        return np.array(out, np.int32)
+
+    return choose
+
+
+def teacher_planner(teacher, timeout: float | None = None):
+    """A teacher (LLM, human) as the planner, asked at every decision (blocking); no answer keeps
+    the previous choice (choice 0 at the start)."""
+    previous: dict[int, int] = {}
+
+    def choose(runner, idx):
+        out = []
+        for i in idx:
+            choice = teacher.ask(runner.vec.envs[i], timeout)
+            choice = previous.get(int(i), 0) if choice is None else choice
+            previous[int(i)] = choice
+            out.append(choice)
+        return np.array(out, np.int32)
+
+    return choose

@@ -1,0 +1,220 @@
+"""Training the DQN planner over options (optionally taught by an LLM or the bot): the loop
+behind train/planner.py.
+
+Per host iteration: the envs waiting for a decision get an epsilon-greedy choice (one jitted
+Q call); when an env's option starts and the teacher's rate limit allows, its state is offered to
+the teacher (which never blocks); every env runs one frame of its skill (one jitted call); every
+finished option becomes a transition (n-step over options), and each is followed by
+``updates_per_option`` jitted gradient steps on uniform replay batches, into which the teacher's
+labels for the sampled states are merged as arrays (label, has-label) just before the call.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import pathlib
+import time
+
+import jax
+import numpy as np
+
+from jaxhrl.env import envs
+from jaxhrl.env.vecenv import VecEnv
+from jaxhrl.nets.planner import PlannerNet
+from jaxhrl.planner import dqn
+from jaxhrl.planner.config import PlannerTrainConfig
+from jaxhrl.planner.evaluation import evaluate_planner, greedy_choices, greedy_dqn
+from jaxhrl.planner.options import OptionRunner
+from jaxhrl.planner.replay import NStep, ReplayBuffer
+from jaxhrl.runs import config as run_config
+from jaxhrl.runs.checkpoint import Checkpointer
+from jaxhrl.runs.scaffold import Run
+from jaxhrl.skills.frozen import load_skills
+from jaxhrl.teachers.base import make_teacher
+
+
+def grid_shape(env_id: str) -> tuple[int, int, int]:
+    env = envs.make_env(env_id)
+    return env.width, env.height, envs.FULL_GRID_CHANNELS
+
+
+def build(cfg: PlannerTrainConfig):
+    net = PlannerNet(cfg.net)
+    state = dqn.init_dqn_state(net, cfg.dqn, grid_shape(cfg.env), jax.random.key(cfg.seed))
+    return net, state, dqn.make_q_values(net), dqn.make_dqn_update(net, cfg.dqn)
+
+
+class _Teaching:
+    """The teacher's side of the loop: rate-limited offers, label merging, its log figures."""
+
+    def __init__(self, teacher, cfg: PlannerTrainConfig):
+        self.teacher, self.cfg = teacher, cfg
+        self.keys = np.zeros(cfg.num_envs, np.int64)  # teacher key of each env's option start
+        self.last_query = np.full(cfg.num_envs, -(10**9), np.int64)  # env frame of its last query
+        self.blocked_s = 0.0  # time spent inside teacher calls (should stay ~0: none may block)
+        self.sampled = self.labelled = 0
+
+    def offer(self, runner: OptionRunner, idx, env_frames: np.ndarray) -> None:
+        if self.teacher is None:
+            return
+        t = time.perf_counter()
+        for i in idx:
+            query = env_frames[i] - self.last_query[i] >= self.cfg.query_interval
+            self.keys[i] = self.teacher.observe(runner.vec.envs[i], query)
+            if query:
+                self.last_query[i] = env_frames[i]
+        self.blocked_s += time.perf_counter() - t
+
+    def labels(self, keys: np.ndarray):
+        if self.teacher is None:
+            return np.zeros(len(keys), np.int32), np.zeros(len(keys), bool)
+        t = time.perf_counter()
+        labels, has = self.teacher.lookup(keys)
+        self.blocked_s += time.perf_counter() - t
+        self.sampled += len(keys)
+        self.labelled += int(has.sum())
+        return labels, has
+
+    def pop_stats(self) -> dict:
+        if self.teacher is None:
+            return {}
+        out = dict(self.teacher.stats())
+        out["teacher/label_fraction"] = self.labelled / max(1, self.sampled)
+        out["teacher/blocked_s"] = self.blocked_s
+        self.sampled = self.labelled = 0
+        return out
+
+
+def bonus_scale(cfg: PlannerTrainConfig, frames: int) -> float:
+    if cfg.bonus_anneal_frames <= 0:
+        return cfg.bonus
+    return cfg.bonus * max(0.0, 1.0 - frames / cfg.bonus_anneal_frames)
+
+
+def train(cfg: PlannerTrainConfig) -> dict:
+    """Train until ``cfg.frames``; returns the last metrics line."""
+    run_dir = pathlib.Path(cfg.run_dir)
+    skills = load_skills(cfg.skills_dir)
+    net, state, q_values, update = build(cfg)
+    run = Run(cfg, desc=f"planner {cfg.teacher} {cfg.env}", sidecar="replay")
+    fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None}
+    state, host, replay_file = run.start(state, fresh)
+    replay = ReplayBuffer(cfg.dqn.buffer_size, grid_shape(cfg.env))
+    if replay_file is not None:
+        replay.load(replay_file)
+    nstep = NStep(cfg.dqn.n_step)
+    rng = np.random.default_rng(cfg.seed)
+    if host["rng"]:
+        rng.bit_generator.state = host["rng"]
+    frames, options, grad_steps = host["frames"], host["options"], host["grad_steps"]
+
+    vec = VecEnv(cfg.env, cfg.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), skills.view,
+                 episodes=host["episodes"], keep_final_grids=True)
+    runner = OptionRunner(vec, skills, skills.params, cfg.max_option_frames, cfg.gamma,
+                          jax.random.fold_in(jax.random.key(cfg.seed + 1), frames))
+    teaching = _Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir), cfg)
+    env_frames = np.zeros(cfg.num_envs, np.int64)
+    window = {"returns": [], "successes": [], "option_frames": [], "achieved": [], "losses": []}
+    last, t_log, frames_log = {}, time.perf_counter(), frames
+    next_log = (frames // cfg.log_interval + 1) * cfg.log_interval
+    # Gradient steps run in a worker thread while the envs step (XLA releases the GIL, so both
+    # cores work). Deterministic: batches are sampled in this thread, and the updates submitted
+    # after one frame's decisions finish before the next frame's decisions, which therefore use
+    # parameters that are exactly one frame behind the transitions (DQN is off-policy anyway).
+    worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dqn-update")
+    work, credit = [], 0.0
+    try:
+        while frames < cfg.frames:
+            eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
+            idx = runner.pending()
+            if len(idx):
+                runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent))
+                teaching.offer(runner, idx, env_frames)
+            future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus) if work else None
+            ends = runner.step()
+            if future is not None:
+                state, metrics = future.result()
+                window["losses"] += metrics
+                work = []
+            frames += cfg.num_envs
+            env_frames += 1
+            run.bar.update(cfg.num_envs)
+            for end in ends:
+                options += 1
+                window["option_frames"].append(end.frames)
+                window["achieved"].append(end.achieved)
+                if end.terminated or end.truncated:
+                    window["returns"].append(end.episode_return)
+                    window["successes"].append(end.success)
+                for transition, key in nstep.add(end, teaching.keys[end.env]):
+                    replay.add(transition, key)
+                if replay.size < cfg.dqn.warmup:
+                    continue
+                credit += cfg.dqn.updates_per_option
+                while credit >= 1.0:
+                    credit -= 1.0
+                    batch, keys = replay.sample(rng, cfg.dqn.batch_size)
+                    work.append((batch, *teaching.labels(keys), bonus_scale(cfg, frames)))
+                    grad_steps += 1
+            if frames < next_log and frames < cfg.frames:
+                continue
+            fps = (frames - frames_log) / (time.perf_counter() - t_log)
+            ev = evaluate_planner(greedy_dqn(q_values, state.params, cfg.mask_absent), cfg.env, cfg.eval_episodes,
+                                  skills, cfg.max_option_frames, cfg.gamma)
+            last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
+            last["planner/bonus_scale"] = bonus_scale(cfg, frames)
+            last.update(teaching.pop_stats())
+            run.commit(state, {"frames": frames, "options": options, "grad_steps": grad_steps,
+                               "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state}, last, replay.save)
+            run.bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.3f}")
+            window = {k: [] for k in window}
+            next_log += cfg.log_interval
+            t_log, frames_log = time.perf_counter(), frames
+    finally:
+        worker.shutdown()
+        run.close()
+        if teaching.teacher is not None:
+            teaching.teacher.close()
+    return last or run.last_line()  # nothing done: a resumed, finished run reports its last line
+
+
+def _apply_updates(update, state, work, literal):
+    metrics = []
+    for batch, label, has, lam in work:
+        state, m = update(state, batch, label, has, lam, literal)
+        metrics.append(m)
+    return state, metrics
+
+
+def _choose(runner, idx, q_values, params, eps, rng, mask_absent):
+    """Epsilon-greedy choices for the envs ``idx``."""
+    greedy, valid = greedy_choices(runner, q_values, params, mask_absent)
+    choices = greedy[idx]
+    for k in np.flatnonzero(rng.random(len(idx)) < eps):
+        choices[k] = rng.choice(np.flatnonzero(valid[idx[k]]))
+    return choices.astype(np.int32)
+
+
+def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) -> dict:
+    mean = lambda xs: float(np.mean(xs)) if len(xs) else None  # noqa: E731
+    line = {"frames": frames, "fps": round(fps, 1), "planner/epsilon": eps, "planner/options": options,
+            "planner/grad_steps": grad_steps, "planner/replay_size": replay_size,
+            "planner/option_frames_mean": mean(window["option_frames"]),
+            "planner/subgoal_rate": mean(window["achieved"]),
+            "train/return_mean": mean(window["returns"]), "train/success_rate": mean(window["successes"]),
+            "train/episodes": len(window["returns"])}
+    if window["losses"]:
+        losses = jax.device_get(window["losses"])
+        line.update({f"loss/{k}": float(np.mean([m[k] for m in losses])) for k in losses[0]})
+    line.update({f"eval/{k}": v for k, v in ev.items()})
+    return line
+
+
+def load_planner(run_dir):
+    """(config, params, q_values) of a planner run's latest checkpoint (no optimiser is built)."""
+    cfg = run_config.load(PlannerTrainConfig, run_dir)
+    net = PlannerNet(cfg.net)
+    checkpointer = Checkpointer(pathlib.Path(run_dir) / "checkpoints")
+    params = checkpointer.restore_params()
+    checkpointer.close()
+    return cfg, params, dqn.make_q_values(net)

@@ -1,0 +1,122 @@
+"""Train the hierarchical planner (a DQN over the 48 skill/goal choices, taught by an LLM, the
+BabyAI bot or nobody), or evaluate a fixed planner that needs no training (--planner bot, llm or
+human; see `jaxhrl-planner --planner bot --help`).
+
+With no flags this is the main job: the LLM-augmented DQN planner on BabyAI-GoToImpUnlock-v0 with
+the shipped skills (skills/) and the embedded LLM (llama.cpp, model from PyPI).
+
+Examples:
+  jaxhrl-planner                                   # LLM+DQN, defaults (= python train/planner.py)
+  jaxhrl-planner --teacher none --frames 1000000   # pure DQN planner (ablation)
+  jaxhrl-planner --planner bot --eval-episodes 200 # bot-oracle planner, prints one JSON line
+Writes <run-dir>/metrics.jsonl, <run-dir>/tensorboard/, orbax checkpoints in <run-dir>/checkpoints/,
+the replay beside each checkpoint in <run-dir>/replay/ and (teacher llm) the label cache
+<run-dir>/llm_labels.sqlite.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from jaxhrl.env import envs, grammar
+from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
+from jaxhrl.runs import cli
+
+FIXED_DOC = """Evaluate a planner that needs no training on held-out episodes and print one JSON line:
+the BabyAI-bot oracle (the upper bound with these skills), the LLM asked at every decision, or a
+human. Example: jaxhrl-planner --planner bot --eval-episodes 200"""
+
+
+def validate(cfg):
+    """Check user input before anything is written; returns the config to run."""
+    try:
+        envs.check_env_id(cfg.env)
+    except ValueError as err:
+        raise cli.UsageError(str(err)) from None
+    positive = ["eval_episodes", "max_option_frames", "query_interval"]
+    if isinstance(cfg, PlannerTrainConfig):
+        positive += ["frames", "log_interval", "num_envs"]
+    for name in positive:
+        if getattr(cfg, name) <= 0:
+            raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
+    if not all((cfg.skills_dir / s / "config.json").exists() for s in grammar.SKILLS):
+        raise cli.UsageError(f"--skills-dir {str(cfg.skills_dir)!r} lacks one of {'/'.join(grammar.SKILLS)}")
+    fixed = isinstance(cfg, FixedPlannerConfig)
+    uses_llm = cfg.planner == "llm" if fixed else cfg.teacher == "llm"
+    if uses_llm and cfg.llm.backend == "openai" and not (cfg.llm.base_url and cfg.llm.model):
+        raise cli.UsageError("--llm.backend openai needs --llm.base-url and --llm.model")
+    if fixed:
+        return cfg
+    cfg = cli.resume_or_new(cfg)
+    cli.ensure_writable_dir(cfg.run_dir)
+    return cfg
+
+
+def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
+    from jaxhrl.planner import evaluation
+    from jaxhrl.skills.frozen import load_skills
+    from jaxhrl.teachers.base import make_teacher
+
+    skills = load_skills(cfg.skills_dir)
+    max_option_frames = cfg.max_option_frames
+    teacher = None
+    if cfg.planner == "bot":
+        choose = evaluation.bot_planner()
+    else:  # llm or human: asked at every decision, through the label cache in the run dir
+        cli.ensure_writable_dir(cfg.run_dir)
+        teacher = make_teacher(cfg.planner, cfg.llm, cfg.run_dir)
+        choose = evaluation.teacher_planner(teacher)
+        if cfg.planner == "llm":
+            max_option_frames = cfg.query_interval
+    try:
+        result = evaluation.evaluate_planner(choose, cfg.env, cfg.eval_episodes, skills, max_option_frames,
+                                             cfg.gamma, max_parallel=1 if cfg.planner == "human" else 16)
+    finally:
+        if teacher is not None:
+            teacher.close()
+    line = {"env": cfg.env, "episodes": cfg.eval_episodes, "planner": cfg.planner, **result}
+    if teacher is not None:
+        line.update({k: v for k, v in teacher.stats().items() if k in TEACHER_FIGURES})
+    return line
+
+
+TEACHER_FIGURES = ("teacher/labels", "teacher/invalid", "teacher/errors", "teacher/hit_rate",
+                   "teacher/latency_p50", "teacher/latency_p95", "teacher/prompt_tokens")
+
+
+def planner_kind(args: list[str]) -> str:
+    """The value of --planner in ``args`` (dqn when absent)."""
+    for i, arg in enumerate(args):
+        if arg == "--planner" and i + 1 < len(args):
+            return args[i + 1]
+        if arg.startswith("--planner="):
+            return arg.split("=", 1)[1]
+    return "dqn"
+
+
+def main(args=None) -> dict:
+    args = list(sys.argv[1:] if args is None else args)
+    kind = planner_kind(args)
+    if kind == "dqn":  # the training program; --planner dqn is its default, not one of its options
+        args = [a for i, a in enumerate(args) if not (a in ("--planner", "--planner=dqn") or
+                                                       (i and args[i - 1] == "--planner"))]
+        cfg = cli.parse(PlannerTrainConfig, args, description=__doc__)
+    else:
+        cfg = cli.parse(FixedPlannerConfig, args, description=FIXED_DOC)
+    try:
+        cfg = validate(cfg)
+    except cli.UsageError as err:
+        cli.fail(str(err))
+    if isinstance(cfg, FixedPlannerConfig):
+        line = evaluate_fixed_planner(cfg)
+    else:
+        from jaxhrl.planner.training import train  # imports JAX: after validation, so errors are fast
+
+        line = train(cfg)
+    print(json.dumps(line))
+    return line
+
+
+if __name__ == "__main__":
+    main()

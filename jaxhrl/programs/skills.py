@@ -1,0 +1,70 @@
+"""Train a skill policy with recurrent PPO (or A2C) on one BabyAI level or over its curriculum.
+
+Example: jaxhrl-skills --skill goto --env BabyAI-GoToObj-v0 --frames 300000 --run-dir runs/x
+Writes <run-dir>/metrics.jsonl, <run-dir>/tensorboard/ and orbax checkpoints in <run-dir>/checkpoints/.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+from jaxhrl.env import envs
+from jaxhrl.runs import cli
+from jaxhrl.runs import config as run_config
+from jaxhrl.skills.config import PolicyTrainConfig, SkillTrainConfig, network_config, read_config
+
+
+def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
+    """Check user input before anything is written; returns the config to run."""
+    run_dir = pathlib.Path(cfg.run_dir)
+    cfg = cli.resume_or_new(cfg)
+    if cfg.env is None and cfg.obs == "full":
+        raise cli.UsageError("--obs full needs --env (a curriculum changes the grid size)")
+    if cfg.env is not None:  # without --env the skill's curriculum picks the levels
+        try:
+            envs.check_env_id(cfg.env)
+        except ValueError as err:
+            raise cli.UsageError(str(err)) from None
+    for name in ("frames", "log_interval", "eval_episodes"):
+        if getattr(cfg, name) <= 0:
+            raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
+    if cfg.view < 3 or cfg.view % 2 == 0:
+        raise cli.UsageError(f"--view must be odd and >= 3, got {cfg.view}")
+    if cfg.warm_start.run is not None:
+        check_warm_start(cfg)
+    cli.ensure_writable_dir(run_dir)
+    return cfg
+
+
+def check_warm_start(cfg: PolicyTrainConfig) -> None:
+    source = pathlib.Path(cfg.warm_start.run)
+    if not (source / "config.json").exists() or not (source / "checkpoints").is_dir():
+        raise cli.UsageError(f"--warm-start.run {str(source)!r} is no run folder (config.json, checkpoints)")
+    try:
+        source_net = network_config(read_config(source))
+    except run_config.ConfigError as err:
+        raise cli.UsageError(str(err)) from None
+    if source_net != network_config(cfg):
+        raise cli.UsageError(f"--warm-start.run {str(source)!r} has another --net or --obs than this run")
+
+
+def run(cfg: PolicyTrainConfig) -> dict:
+    """Validate (bad input: one line, exit 2), train, print the last metrics line."""
+    try:
+        cfg = validate(cfg)
+    except cli.UsageError as err:
+        cli.fail(str(err))
+    from jaxhrl.skills.training import train  # imports JAX: after validation, so errors are fast
+
+    last = train(cfg)
+    print(json.dumps(last))
+    return last
+
+
+def main(args=None) -> dict:
+    return run(cli.parse(SkillTrainConfig, args, description=__doc__))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Command-line plumbing shared by the programs and benchmarks: tyro parsing with one-line errors,
+run-folder checks, and the one way a trainer resumes."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import pathlib
+import re
+import sys
+import tempfile
+
+import tyro
+
+from jaxhrl.runs import config as run_config
+
+
+class UsageError(Exception):
+    """Bad user input: reported as one line on stderr with exit code 2."""
+
+
+def fail(message: str):
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def parse(cls, args=None, description=None):
+    """``tyro.cli(cls)``, but a parse error becomes one line on stderr and exit code 2."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=args, description=description)
+    except SystemExit as exit_:
+        if exit_.code in (0, None):
+            raise
+        text = re.sub(r"\x1b\[[0-9;]*m", "", captured.getvalue())
+        lines = [ln.strip(" │╭╮╰╯─┃━┏┓┗┛|") for ln in text.splitlines()]
+        message = []
+        for line in filter(None, lines):
+            if line.lower().startswith(("argument helptext", "for full helptext")):
+                break
+            message.append(line)
+        if not message:
+            fail("invalid arguments (see --help)")
+        fail(f"{message[0]}: {' '.join(message[1:])}".rstrip(": "))
+
+
+def ensure_writable_dir(path) -> list[pathlib.Path]:
+    """Create ``path`` if needed and check that files can be written there.
+
+    Returns the folders it created (so a caller that fails later can remove them); raises
+    UsageError without leaving anything behind if the folder cannot be made or written.
+    """
+    path = pathlib.Path(path)
+    created = [p for p in [path, *path.parents] if not p.exists()][::-1]
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        for p in reversed(created):
+            with contextlib.suppress(OSError):
+                p.rmdir()
+        raise UsageError(f"run dir {str(path)!r} is not writable: {err.strerror or err}") from None
+    return created
+
+
+def resume_or_new(cfg):
+    """The config a trainer runs with: the saved one with ``--resume`` (`config.resumed`), else
+    ``cfg``, refusing a run folder that already holds a run."""
+    run_dir = pathlib.Path(cfg.run_dir)
+    saved = run_dir / "config.json"
+    if cfg.resume and saved.exists():
+        try:
+            return run_config.resumed(cfg, run_dir)
+        except run_config.ConfigError as err:
+            raise UsageError(str(err)) from None
+    if not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()):
+        raise UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
+    return cfg
+
+
+def check_eval_args(run_dir, episodes: int, env: str | None, kind: str) -> None:
+    """The checks every evaluation command makes before loading anything (fails with exit 2)."""
+    from jaxhrl.env import envs
+
+    if episodes <= 0:
+        fail(f"--episodes must be positive, got {episodes}")
+    if not (pathlib.Path(run_dir) / "config.json").exists():
+        fail(f"{str(run_dir)!r} is not a {kind} run dir (no config.json)")
+    if env is not None:
+        try:
+            envs.check_env_id(env)
+        except ValueError as err:
+            fail(str(err))

@@ -1,0 +1,169 @@
+"""Grids of runs for benchmarks/: each run is one train/*.py subprocess with its own run folder,
+run through a local pool or as Ray tasks on an existing cluster, skipped when already finished.
+
+A run folder is the unit of resumption and of transport: a finished run (its metrics.jsonl has
+reached the frame budget, or an evaluation-only run has its result.json) is never run again; an
+unfinished one resumes from its checkpoints (the scripts' --resume). On Ray, the folder travels
+to the task as a tar archive and comes back the same way, so the cluster needs no shared disk.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import io
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+RESULT = "result.json"  # an evaluation-only run's figures (the script's last stdout line)
+# One XLA thread per run when several share the machine (the runs, not XLA, fill the cores).
+SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One run: ``python -m <program> <args> --run-dir <run_dir>``."""
+
+    run_dir: pathlib.Path
+    program: str  # a module of jaxhrl.programs, e.g. "jaxhrl.programs.planner"
+    args: tuple[str, ...]
+    frames: int | None  # the frame budget; None: an evaluation-only run (prints one JSON line)
+    env: tuple[tuple[str, str], ...] = ()  # extra environment variables
+
+    @property
+    def name(self) -> str:
+        return str(self.run_dir)
+
+
+def last_metrics(run_dir) -> dict:
+    """The last line of ``run_dir/metrics.jsonl`` ({} when there is none)."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    lines = path.read_text().splitlines() if path.exists() else []
+    return json.loads(lines[-1]) if lines else {}
+
+
+def metrics(run_dir) -> list[dict]:
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    return [json.loads(ln) for ln in path.read_text().splitlines()] if path.exists() else []
+
+
+def finished(job: Job, run_dir=None) -> bool:
+    run_dir = pathlib.Path(run_dir or job.run_dir)
+    if job.frames is None:
+        return (run_dir / RESULT).exists()
+    return last_metrics(run_dir).get("frames", 0) >= job.frames
+
+
+def execute(job: Job, run_dir=None) -> None:
+    """Run ``job`` to completion in ``run_dir`` (default job.run_dir); output appends to stdout.log."""
+    run_dir = pathlib.Path(run_dir or job.run_dir)
+    if finished(job, run_dir):
+        return
+    run_dir.mkdir(parents=True, exist_ok=True)
+    args = [sys.executable, "-m", job.program, *job.args, "--run-dir", str(run_dir)]
+    env = {**os.environ, **dict(job.env)}
+    with open(run_dir / "stdout.log", "a") as log:
+        log.write(f"$ python {' '.join(args[1:])}\n")
+        log.flush()
+        out = subprocess.run(args, stdout=subprocess.PIPE, stderr=log, env=env, text=True)
+        log.write(out.stdout)
+    if out.returncode != 0:
+        raise RuntimeError(f"{job.name}: {job.program} exited {out.returncode} (see {run_dir / 'stdout.log'})")
+    if job.frames is None:
+        lines = out.stdout.strip().splitlines()
+        (run_dir / RESULT).write_text((lines[-1] if lines else "{}") + "\n")
+
+
+def pack(run_dir) -> bytes | None:
+    """``run_dir`` as tar.gz bytes (None when it does not exist)."""
+    run_dir = pathlib.Path(run_dir)
+    if not run_dir.exists():
+        return None
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        tar.add(run_dir, arcname=".")
+    return buf.getvalue()
+
+
+def unpack(archive: bytes, run_dir) -> None:
+    """Replace ``run_dir`` by the folder in ``archive`` (written beside it, then swapped in)."""
+    run_dir = pathlib.Path(run_dir)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = pathlib.Path(tempfile.mkdtemp(dir=run_dir.parent, prefix=f".{run_dir.name}."))
+    with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
+        tar.extractall(tmp, filter="data")
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    tmp.rename(run_dir)
+
+
+def _remote_run(job: Job, archive: bytes | None) -> tuple[bytes, str | None]:
+    """A Ray task: unpack the run folder, run the job in it, send the folder back with the error
+    (None on success), so a failed run's stdout.log and checkpoints come back too."""
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = pathlib.Path(tmp) / "run"
+        if archive is not None:
+            unpack(archive, run_dir)
+        # With the code shipped as the job's working_dir the task starts inside that copy, and
+        # ``python -m`` imports jaxhrl from there.
+        try:
+            execute(job, run_dir)
+            error = None
+        except RuntimeError as err:
+            error = str(err)
+        return pack(run_dir), error
+
+
+def run_local(jobs: list[Job], workers: int, on_done=None) -> None:
+    """Run the unfinished jobs, ``workers`` subprocesses at a time; raises the first failure."""
+    todo = [j for j in jobs if not finished(j)]
+    with concurrent.futures.ThreadPoolExecutor(max(workers, 1)) as pool:
+        futures = {pool.submit(execute, j): j for j in todo}
+        for future in concurrent.futures.as_completed(futures):
+            future.result()
+            if on_done:
+                on_done(futures[future])
+
+
+def run_ray(jobs: list[Job], address: str, ship_code: bool = True, on_done=None) -> None:
+    """Submit each unfinished job as a Ray task (1 CPU) to the cluster at ``address``.
+
+    ``ship_code``: upload this checkout (less runs/, logs/, .venv) as the tasks' working_dir, so
+    cluster nodes need only the Python environment (``pip install -e .`` of the same versions).
+    A task's run folder is gathered into job.run_dir when it finishes; an interrupted task's
+    progress stays on its worker (the next submission resumes from the last gathered state).
+    """
+    import ray
+
+    runtime_env = {"working_dir": str(ROOT), "excludes": [
+        "runs/", "logs/", ".venv/", ".git/", ".pytest_cache/", "*.egg-info/", "__pycache__/"]} if ship_code else {}
+    ray.init(address=address, runtime_env=runtime_env, log_to_driver=False,
+             logging_level="WARNING", configure_logging=True)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_remote_run)
+        refs = {task.remote(j, pack(j.run_dir)): j for j in jobs if not finished(j)}
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            job = refs.pop(done[0])
+            archive, error = ray.get(done[0])
+            unpack(archive, job.run_dir)
+            if error:
+                raise RuntimeError(f"{job.name}: failed on the cluster (see {job.run_dir / 'stdout.log'})")
+            if on_done:
+                on_done(job)
+    finally:
+        ray.shutdown()
+
+
+def mean_std(values) -> tuple[float | None, float | None]:
+    values = [v for v in values if v is not None]
+    return (float(np.mean(values)), float(np.std(values))) if values else (None, None)

@@ -1,0 +1,73 @@
+"""Host-side metrics: one JSON line per log interval in metrics.jsonl, and TensorBoard scalars."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import sys
+
+from tensorboardX import SummaryWriter
+
+
+def read_lines(path) -> list[dict]:
+    """The metrics lines of ``path``; a damaged line (e.g. cut by a kill) is skipped with a warning."""
+    path = pathlib.Path(path)
+    out = []
+    for number, text in enumerate(path.read_text(errors="replace").splitlines(), 1):
+        if not text.strip():
+            continue
+        try:
+            line = json.loads(text)
+            if not isinstance(line, dict) or not isinstance(line.get("frames"), int):
+                raise ValueError("no frames")
+        except ValueError:
+            print(f"warning: {path}:{number} is not a metrics line; dropped", file=sys.stderr)
+            continue
+        out.append(line)
+    return out
+
+
+def finite(metrics: dict) -> dict:
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in metrics.items()}
+
+
+class MetricsWriter:
+    def __init__(self, run_dir, resume_frames: int | None = None, resume_line: dict | None = None):
+        """With ``resume_frames`` (the step resumed from), lines logged after it are dropped, so no
+        interval appears twice; ``resume_line`` (that step's own line, saved with its checkpoint)
+        replaces whatever the file holds for it, so a kill between checkpoint and log loses nothing."""
+        run_dir = pathlib.Path(run_dir)
+        self.path = run_dir / "metrics.jsonl"
+        if resume_frames is not None and self.path.exists():
+            if resume_line is None:
+                lines = [ln for ln in read_lines(self.path) if ln["frames"] <= resume_frames]
+            else:
+                lines = [ln for ln in read_lines(self.path) if ln["frames"] < resume_frames] + [resume_line]
+            tmp = self.path.with_suffix(".jsonl.tmp")
+            tmp.write_text("".join(json.dumps(ln) + "\n" for ln in lines))
+            tmp.replace(self.path)
+        self._file = self.path.open("a")
+        # purge_step: TensorBoard hides events of earlier files from this step on (no repeated steps).
+        purge = None if resume_frames is None else resume_frames + 1
+        self._tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge)
+
+    def write(self, metrics: dict) -> None:
+        metrics = finite(metrics)
+        self._file.write(json.dumps(metrics) + "\n")
+        self._file.flush()
+        for name, value in metrics.items():
+            if name != "frames" and isinstance(value, (int, float)):
+                self._tb.add_scalar(name, value, metrics["frames"])
+        self._tb.flush()
+
+    def close(self) -> None:
+        self._file.close()
+        self._tb.close()
+
+
+def last_line(run_dir) -> dict:
+    """The last metrics line of a run (a resumed run that was already finished reports it)."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    lines = read_lines(path) if path.exists() else []
+    return lines[-1] if lines else {}

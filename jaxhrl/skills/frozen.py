@@ -1,0 +1,86 @@
+"""The four frozen skills as one batched policy: every env runs the skill of its current option.
+
+The skills share one architecture, so their parameters are stacked on a leading axis and one
+jitted call runs all four on the whole batch and keeps, per env, the output of its own skill.
+That costs 4x the (small) skill FLOPs, but no per-env parameter gathers and one dispatch per host
+step. The parameters are plain arrays passed in, never given to an optimiser: skills stay frozen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxhrl.env import grammar, vocab
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM
+
+DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills"
+GOAL_LEN = 8  # every grammar goal has at most 5 words
+SKILL_OF_CHOICE = np.array([grammar.SKILLS.index(c.skill) for c in grammar.CHOICES], np.int32)
+
+
+def _goal_table():
+    rows = [vocab.tokenize(c.text, max_len=GOAL_LEN) for c in grammar.CHOICES]
+    return np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows])
+
+
+@dataclasses.dataclass(frozen=True)
+class SkillSet:
+    params: dict  # stacked: every leaf has a leading axis of 4 (grammar.SKILLS order)
+    net: NetworkConfig
+    view: int
+    act: callable  # (params, carry, image, choice, reset, key, greedy) -> (action, carry, key)
+
+    def initial_carry(self, n: int):
+        return ResetLSTM.initial_carry(n, self.net.memory)
+
+
+def make_skill_act(network: ActorCritic):
+    """Jitted ``act(stacked_params, carry, image [N,V,V,3], choice [N], reset [N], key, greedy)``."""
+    goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
+    skill_of_choice = jnp.asarray(SKILL_OF_CHOICE)
+
+    def act(params, carry, image, choice, reset, key, greedy):
+        n = image.shape[0]
+        goal_index = choice[None].astype(jnp.int32)  # [1, N] rows of the 48-goal table
+
+        def one_skill(p):
+            return network.apply(p, carry, image[None], goal_tokens, goal_mask, goal_index, reset[None])
+
+        carries, logits, _ = jax.vmap(one_skill)(params)  # [4, N, M], [4, 1, N, 7]
+        skill, rows = skill_of_choice[choice], jnp.arange(n)
+        carry = jax.tree.map(lambda c: c[skill, rows], carries)
+        logits = logits[skill, 0, rows]
+        key, sample_key = jax.random.split(key)
+        action = jnp.where(greedy, jnp.argmax(logits, -1), jax.random.categorical(sample_key, logits))
+        return action.astype(jnp.int32), carry, key
+
+    return jax.jit(act)
+
+
+def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
+    """Load ``<skills_dir>/{goto,open,pickup,unlock}`` (skill run folders): networks and
+    parameters only, no optimiser."""
+    from jaxhrl.runs.checkpoint import Checkpointer  # orbax: imported only when loading
+    from jaxhrl.skills.config import network_config, read_config
+
+    skills_dir = pathlib.Path(skills_dir)
+    missing = [s for s in grammar.SKILLS if not (skills_dir / s / "config.json").exists()]
+    if missing:
+        raise FileNotFoundError(f"no skill run folder for {', '.join(missing)} under {str(skills_dir)!r}")
+    configs = [read_config(skills_dir / s) for s in grammar.SKILLS]
+    if len({(network_config(cfg), cfg.view) for cfg in configs}) != 1:
+        raise ValueError("the four skills must share one network configuration and view size")
+    params = []
+    for skill in grammar.SKILLS:
+        checkpointer = Checkpointer(skills_dir / skill / "checkpoints")
+        params.append(checkpointer.restore_params())
+        checkpointer.close()
+    # numpy, then one transfer: an eager jnp.stack per leaf compiles a kernel per leaf shape.
+    stacked = jax.device_put(jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *params))
+    net = network_config(configs[0])
+    return SkillSet(stacked, net, configs[0].view, make_skill_act(ActorCritic(net)))

@@ -1,0 +1,168 @@
+"""The BabyAI bot as a planner oracle: its current subgoal mapped to one of the 48 choices.
+
+At a decision state a *fresh* `BabyAIBot` is built that knows every cell it can reach (the
+planner sees the full grid too; see `bot_choice` for the details) and asked to `replan` once,
+under a wall-clock guard: its `replan` can loop forever on some GoToImpUnlock seeds. Its subgoal
+stack is then read from the top (what it does next) down, and the first subgoal that names a
+grammar object becomes the choice:
+
+* go next to X, followed by Pickup   -> "pick up the X"
+* go next to door D, followed by Open -> "unlock the D door" if D is locked, else "open the D door"
+* Open, with door D in front          -> the same open/unlock rule
+* Pickup, with X in front             -> "pick up the X"
+* go next to X (ball, box or key)     -> "go to the X"
+
+Subgoals with no choice (drop, close, explore, going to an empty cell) are skipped. If nothing in
+the stack maps (the bot is done, failed or timed out), the oracle has no answer (None); the bot
+*planner* then keeps its previous choice, or falls back to the nearest door that is closed or
+locked and openable ("useful door"), documented in `BotPlanner.choose`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+from minigrid.envs.babyai.core.verifier import ObjDesc
+from minigrid.utils import baby_ai_bot as bab
+
+from jaxhrl.env import envs, grammar
+from jaxhrl.env.bot import BotTimeout, FastBabyAIBot, time_limit
+from jaxhrl.env.reachability import achievable_goals, known_region
+from jaxhrl.teachers.base import lookup_in
+
+BOT_TIME_LIMIT = 2.0  # seconds per decision: a replan takes ~20 ms, 10x more on a crowded CPU
+
+
+def _target(bot, subgoal):
+    """The grid object a GoNextTo subgoal is heading for (None for an empty cell)."""
+    datum = subgoal.datum
+    if isinstance(datum, ObjDesc):
+        return bot._find_obj_pos(datum, subgoal.reason == "PutNext")[0]
+    if hasattr(datum, "type"):  # a WorldObj
+        return datum
+    return bot.mission.unwrapped.grid.get(*np.asarray(datum))
+
+
+def _door_choice(door):
+    if door is None or door.type != "door" or door.color not in grammar.COLORS:
+        return None
+    return grammar.index("unlock" if door.is_locked else "open", door.color, "door")
+
+
+def _object_choice(skill: str, obj):
+    if obj is None or obj.type not in grammar.TYPES or obj.color not in grammar.COLORS:
+        return None
+    return grammar.index(skill, obj.color, obj.type)
+
+
+def choice_from_stack(bot) -> int | None:
+    """Map the bot's subgoal stack (top = next) to a choice index, or None."""
+    stack = bot.stack
+    front = bot.mission.unwrapped.grid.get(*bot.mission.unwrapped.front_pos)
+    for depth in range(len(stack) - 1, -1, -1):
+        subgoal, below = stack[depth], stack[depth - 1] if depth else None
+        if isinstance(subgoal, bab.OpenSubgoal):
+            choice = _door_choice(front)
+        elif isinstance(subgoal, bab.PickupSubgoal):
+            choice = _object_choice("pickup", front)
+        elif isinstance(subgoal, bab.GoNextToSubgoal) and subgoal.reason != "Explore":
+            target = _target(bot, subgoal)
+            if isinstance(below, bab.PickupSubgoal):
+                choice = _object_choice("pickup", target)
+            elif isinstance(below, bab.OpenSubgoal):
+                choice = _door_choice(target)
+            else:
+                choice = _object_choice("goto", target)
+        else:
+            choice = None
+        if choice is not None:
+            return choice
+    return None
+
+
+def bot_choice(env, time_limit_s: float = BOT_TIME_LIMIT) -> int | None:
+    """The oracle's choice for ``env``'s current state, or None (no mappable subgoal, bot error
+    or timeout). The env is not stepped; the bot only reads it.
+
+    The bot plans as if it had explored everything it can reach and as if every closed, unlocked
+    door were open (they are opened for the call and closed again): the skills open such doors
+    on their way, and the bot then heads for its goal instead of exploring door by door. Rooms
+    behind locked doors stay unseen, so it plans key, unlock, then goal, as it does when playing.
+    """
+    env = env.unwrapped
+    closed = [cell for cell in env.grid.grid if cell is not None and cell.type == "door"
+              and not cell.is_open and not cell.is_locked]
+    try:
+        with time_limit(time_limit_s):
+            for door in closed:
+                door.is_open = True
+            bot = FastBabyAIBot(env)
+            bot.vis_mask[:] = known_region(env)
+            bot.replan()
+            return choice_from_stack(bot)
+    except BotTimeout:
+        return None
+    except Exception:  # the bot asserts on states it cannot plan from
+        return None
+    finally:
+        for door in closed:
+            door.is_open = False
+
+
+def nearest_useful_door(env) -> int | None:
+    """Fallback choice: open/unlock the closest door that is closed (or locked, key at hand)."""
+    goals = achievable_goals(env, "open") + achievable_goals(env, "unlock")
+    if not goals:
+        return None
+    ax, ay = env.unwrapped.agent_pos
+    best, best_distance = None, None
+    for j in range(env.unwrapped.height):
+        for i in range(env.unwrapped.width):
+            choice = _door_choice(env.unwrapped.grid.get(i, j))
+            distance = abs(i - ax) + abs(j - ay)
+            if choice in goals and (best_distance is None or distance < best_distance):
+                best, best_distance = choice, distance
+    return best
+
+
+def state_key(env) -> int:
+    """int64 key of what the oracle sees: the full grid (agent, carried object) and mission."""
+    digest = hashlib.blake2b(envs.full_grid(env).tobytes() + env.unwrapped.mission.encode(), digest_size=8)
+    return int(np.frombuffer(digest.digest(), np.int64)[0])
+
+
+class BotTeacher:
+    """The oracle behind the `jaxhrl.teacher.Teacher` interface: labels are computed at once, in
+    the caller's thread (milliseconds; the bot's guard needs the main thread's SIGALRM)."""
+
+    name = "bot"
+
+    def __init__(self, time_limit_s: float = BOT_TIME_LIMIT):
+        self.time_limit_s = time_limit_s
+        self._labels: dict[int, int] = {}
+        self._counts = {"queries": 0, "hits": 0, "no_answer": 0}
+
+    def observe(self, env, query: bool = True) -> int:
+        key = state_key(env)
+        if key in self._labels:
+            self._counts["hits"] += 1
+        elif query:
+            self._counts["queries"] += 1
+            choice = bot_choice(env, self.time_limit_s)
+            self._counts["no_answer"] += choice is None
+            self._labels[key] = -1 if choice is None else choice
+        return key
+
+    def lookup(self, keys):
+        return lookup_in(self._labels, keys)
+
+    def ask(self, env, timeout: float | None = None) -> int | None:
+        return bot_choice(env, self.time_limit_s if timeout is None else timeout)
+
+    def stats(self) -> dict[str, float]:
+        return {f"teacher/{k}": float(v) for k, v in self._counts.items()} | {
+            "teacher/labels": float(len(self._labels))}
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,100 @@
+"""End-to-end runs of train/planner.py and train/eval_planner.py with tiny budgets."""
+
+import json
+
+import pytest
+from support import run as cli_run
+
+TINY = [
+    "--env", "BabyAI-GoToObj-v0", "--num-envs", "4", "--log-interval", "256", "--eval-episodes", "2",
+    "--no-progress", "--dqn.warmup", "4", "--dqn.batch-size", "8", "--net.embed", "8", "--net.cell", "8",
+    "--net.hidden", "32", "--net.goal", "16", "--net.word-embed", "8",
+]
+
+
+def run(script, *args):
+    return cli_run(script, *args, timeout=600)
+
+
+def lines_of(run_dir):
+    return [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.slow
+def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_path):
+    run_dir = tmp_path / "run"
+    out = run("planner.py", *TINY, "--teacher", "bot", "--frames", "512", "--run-dir", str(run_dir))
+    assert out.returncode == 0, out.stderr
+    lines = lines_of(run_dir)
+    assert [ln["frames"] for ln in lines] == [256, 512]
+    for key in ("frames", "fps", "eval/success_rate", "eval/return_mean", "planner/epsilon",
+                "teacher/label_fraction", "loss/loss"):
+        assert key in lines[-1], key
+    assert lines[-1]["teacher/blocked_s"] < 60 and lines[-1]["planner/grad_steps"] > 0
+    assert any((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    assert [p.name for p in (run_dir / "replay").iterdir()] == ["512.npz"]  # the newest checkpoint's
+    assert sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == [256, 512]
+
+    out = run("planner.py", *TINY, "--frames", "768", "--run-dir", str(run_dir), "--resume")
+    assert out.returncode == 0, out.stderr
+    resumed = lines_of(run_dir)
+    assert [ln["frames"] for ln in resumed] == [256, 512, 768]
+    assert resumed[-1]["planner/options"] > lines[-1]["planner/options"]
+    assert json.loads((run_dir / "config.json").read_text())["teacher"] == "bot"  # the saved config won
+
+    gif = tmp_path / "episode.gif"
+    out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "3", "--gif", str(gif))
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["env"] == "BabyAI-GoToObj-v0" and result["episodes"] == 3
+    assert 0.0 <= result["success_rate"] <= 1.0 and "return_mean" in result
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.n_frames > 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id,episodes", [("BabyAI-GoToObj-v0", 4), ("BabyAI-GoToLocal-v0", 4),
+                                             ("BabyAI-GoToImpUnlock-v0", 2)])
+def test_bot_planner_prints_the_evaluation_line_on_any_grid(env_id, episodes, capsys):
+    from jaxhrl.programs import planner
+
+    line = planner.main(["--planner", "bot", "--env", env_id, "--eval-episodes", str(episodes)])
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed == line and line["env"] == env_id and line["episodes"] == episodes
+    assert 0.0 <= line["success_rate"] <= 1.0 and line["options_mean"] >= 1
+
+
+@pytest.mark.slow
+def test_a_fixed_seed_gives_the_same_planner_run(tmp_path):
+    for name in ("a", "b"):
+        out = run("planner.py", *TINY, "--teacher", "none", "--frames", "256", "--run-dir", str(tmp_path / name))
+        assert out.returncode == 0, out.stderr
+
+    def strip(run_dir):
+        return [{k: v for k, v in ln.items() if k != "fps"} for ln in lines_of(run_dir)]
+
+    assert strip(tmp_path / "a") == strip(tmp_path / "b")
+
+
+BAD = [
+    (["--env", "BabyAI-NoSuchLevel-v0"], "unknown environment"),
+    (["--teacher", "gpt9"], "gpt9"),
+    (["--frames", "0"], "frames"),
+    (["--skills-dir", "/nonexistent"], "skills-dir"),
+    (["--llm.backend", "openai"], "base-url"),
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args, needle):
+    from jaxhrl.programs import planner
+
+    run_dir = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        planner.main([*args, "--run-dir", str(run_dir)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not run_dir.exists()

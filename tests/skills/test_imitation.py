@@ -1,0 +1,152 @@
+"""The imitation warm start: the bot as a per-step expert, the BC loss/update, and a CLI run."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+from conftest import TINY_NET, VIEW, copy_state, random_rollout
+from support import TINY, run
+
+from jaxhrl.env import envs, levels, verifiers
+from jaxhrl.env.vecenv import VecEnv
+from jaxhrl.nets.actor_critic import ActorCritic
+from jaxhrl.rl import agent, learners
+from jaxhrl.skills.expert import BotExpert, make_bot
+
+PPO = learners.PPOConfig(num_envs=4, num_steps=8, recurrence=4, minibatches=2, epochs=1)
+IMITATION = learners.ImitationConfig(frames=1, epochs=2, minibatches=2)
+
+
+@pytest.mark.parametrize("skill", levels.SCENES)
+def test_bot_following_its_own_advice_achieves_the_grammar_goal(skill):
+    spec = levels.SCENES[skill][1][0]  # a two-room (or larger) level of the skill's second scene
+    env = envs.make_env(spec.env_id, 11)
+    solved = 0
+    for seed in range(5):
+        envs.quiet_reset(env, seed)
+        bot, taken = make_bot(env), None
+        for _ in range(env.max_steps):
+            taken = bot.replan(taken)
+            _, reward, terminated, truncated, _ = env.step(taken)
+            if terminated or truncated:
+                break
+        solved += terminated and reward > 0 and verifiers.achieved(env, env.instrs.choice)
+    assert solved == 5, f"{skill}: {solved}/5"
+
+
+def test_expert_labels_every_step_and_drives_the_fraction_it_is_given():
+    vec = VecEnv(levels.SCENES["goto"][0][3].env_id, 6, lambda i, e: 100 * i + e, 11)
+    vec.reset()
+    expert = BotExpert(vec.envs, seed=0)
+    expert.fraction = 0.0
+    labels = expert.advise(np.ones(6, bool), np.zeros(6, np.int32))
+    assert (labels >= 0).all() and (labels < 7).all() and not expert.drives.any()
+    rng = np.random.default_rng(0)
+    for _ in range(20):  # a random learner deviates; the bot keeps advising from where it is
+        taken = rng.integers(0, 3, 6).astype(np.int32)
+        step = vec.step(taken)
+        labels = expert.advise(step.terminated | step.truncated, taken)
+        assert (labels >= 0).all()
+    expert.fraction = 1.0
+    expert.advise(np.ones(6, bool), np.zeros(6, np.int32))
+    assert expert.drives.all()
+    assert expert.stats()["imitation/labelled"] == 1.0
+
+
+def test_bc_loss_is_masked_cross_entropy():
+    net = ActorCritic(TINY_NET)
+    state = agent.init_train_state(net, learners.make_ppo_optimizer(PPO), VIEW, jax.random.key(0))
+    ro = random_rollout(1)
+    expert = np.random.default_rng(2).integers(-1, 7, ro.action.shape).astype(np.int32)
+    ro = ro._replace(expert_action=expert)
+    adv = agent.gae(ro.reward, ro.done, ro.value, ro.last_value, PPO.gamma, PPO.gae_lambda)
+    seqs = agent.make_sequences(ro, adv, PPO.recurrence)
+    _, metrics = learners.bc_loss(state.params, state.apply_fn, seqs, ro.goal_tokens, ro.goal_mask, IMITATION)
+    _, logits, _ = state.apply_fn(state.params, seqs.carry, seqs.image, ro.goal_tokens, ro.goal_mask,
+                                  seqs.goal_index, seqs.reset)
+    logp = np.asarray(jax.nn.log_softmax(logits))
+    target = np.asarray(seqs.expert_action)
+    want = np.mean([-logp[r, s, a] for r, s in zip(*np.nonzero(target >= 0)) for a in [target[r, s]]])
+    np.testing.assert_allclose(metrics["policy_loss"], want, rtol=1e-5)
+    np.testing.assert_allclose(metrics["labelled"], (expert >= 0).mean(), rtol=1e-6)
+
+
+def test_bc_update_fits_the_expert():
+    net = ActorCritic(TINY_NET)
+    state = agent.init_train_state(net, learners.make_ppo_optimizer(PPO), VIEW, jax.random.key(0))
+    ro = random_rollout(3)
+    ro = ro._replace(expert_action=np.random.default_rng(4).integers(0, 7, ro.action.shape).astype(np.int32))
+    update = learners.make_bc_update(IMITATION, PPO)
+    first = None
+    for i in range(60):
+        state, metrics = update(copy_state(state), ro, jax.random.key(i))
+        first = metrics["policy_loss"] if first is None else first
+    assert metrics["policy_loss"] < 0.5 * first
+    assert metrics["expert_accuracy"] > 0.5
+
+
+def test_expert_fraction_is_annealed_linearly():
+    cfg = learners.ImitationConfig(frames=100, expert_start=1.0, expert_end=0.2)
+    assert [round(cfg.expert_fraction(f), 3) for f in (0, 50, 100, 200)] == [1.0, 0.6, 0.2, 0.2]
+
+
+@pytest.mark.slow
+def test_imitation_then_ppo_run_logs_both_phases_and_resumes(tmp_path):
+    run_dir = tmp_path / "bc"
+    args = [a for a in TINY if a not in ("--env", "BabyAI-GoToObj-v0")]
+    args += ["--imitation.frames", "384", "--imitation.epochs", "1"]
+    out = run("skills.py", *args, "--frames", "512", "--run-dir", str(run_dir))
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    # 128 frames per update: intervals end at 256, at the end of imitation (384) and at 512
+    assert [(ln["frames"], ln["phase"]) for ln in lines] == [(256, "imitation"), (384, "imitation"), (512, "ppo")]
+    assert lines[0]["imitation/labelled"] > 0.9 and "loss/expert_accuracy" in lines[0]
+    assert "loss/approx_kl" in lines[-1] and "imitation/labelled" not in lines[-1]
+    out = run("skills.py", *args, "--frames", "640", "--run-dir", str(run_dir), "--resume")
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [(ln["frames"], ln["phase"]) for ln in lines][-1] == (640, "ppo")
+
+
+def test_bots_fed_from_the_observation_cache_see_and_act_as_with_their_own_view():
+    vec = VecEnv(levels.SCENES["unlock"][2][1].env_id, 4, lambda i, e: 7 * i + e, 11)
+    vec.reset()
+    fed = BotExpert(vec.envs, seed=0, cache=vec.cache)
+    own = BotExpert(vec.envs, seed=0)
+    rng = np.random.default_rng(1)
+    reset, taken = np.ones(4, bool), np.zeros(4, np.int32)
+    for _ in range(60):
+        labels = fed.advise(reset, taken)
+        np.testing.assert_array_equal(labels, own.advise(reset, taken))
+        for a, b in zip(fed.bots, own.bots):
+            if a is not None and b is not None:
+                np.testing.assert_array_equal(a.vis_mask, b.vis_mask)
+        taken = np.where(rng.random(4) < 0.3, rng.integers(0, 6, 4), np.maximum(labels, 0)).astype(np.int32)
+        step = vec.step(taken)
+        reset = step.terminated | step.truncated
+
+
+@pytest.mark.parametrize("env_id", [levels.SCENES["goto"][3][2].env_id, levels.SCENES["unlock"][3][2].env_id])
+def test_fast_bot_acts_as_minigrids_bot(env_id):
+    from minigrid.utils.baby_ai_bot import BabyAIBot
+
+    from jaxhrl.env.bot import BotTimeout, time_limit
+
+    env = envs.make_env(env_id, 11)
+    rng = np.random.default_rng(0)
+    for seed in range(3):
+        envs.quiet_reset(env, seed)
+        fast, slow = make_bot(env), make_bot(env, bot_class=BabyAIBot)
+        taken = None
+        for _ in range(80):
+            try:
+                with time_limit(5.0):
+                    want = slow.replan(taken)
+            except (BotTimeout, Exception):
+                break  # the original fails or loops on some states
+            assert fast.replan(taken) == want
+            taken = int(rng.integers(0, 6)) if rng.random() < 0.2 else want
+            _, _, terminated, truncated, _ = env.step(taken)
+            if terminated or truncated:
+                break
