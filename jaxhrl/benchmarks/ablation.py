@@ -1,7 +1,11 @@
 """The method's ablation: the DQN planner taught by nobody, the LLM and the BabyAI bot, several
-seeds each, the same frame budget; success-rate and return curves in one PNG and a markdown table.
+seeds each, the same frame budget; success-rate and return curves (mean and 95% confidence
+interval over seeds) in one PNG and a markdown table.
 
 Example: python benchmarks/ablation.py --frames 1000000 --seeds 1 2 3 --jobs 2
+Teacher quality sweep: a teacher ``bot@P`` is the bot oracle right with probability P (otherwise
+a random goal naming an object on the grid; train/planner.py --bot-accuracy P):
+  python benchmarks/ablation.py --teachers none bot@1.0 bot@0.8 bot@0.6 bot@0.4 --frames 200000
 Each (teacher, seed) is a train/planner.py run folder under --run-root; a finished run is not run
 again and a killed one resumes, so the command can simply be repeated. The last line is one JSON
 object of all figures.
@@ -27,6 +31,7 @@ PAPER = {"none": "pure DQN ~0.11", "llm": "LLM+DQN ~0.13-0.17", "bot": "-"}  # r
 class AblationConfig:
     env: str = "BabyAI-GoToImpUnlock-v0"
     teachers: tuple[str, ...] = ("none", "llm", "bot")
+    """Arms: none, llm, bot, or bot@P (the bot oracle right with probability P in [0, 1])."""
     seeds: tuple[int, ...] = (1, 2, 3)
     frames: int = 1_000_000
     """Frame budget of every run."""
@@ -39,18 +44,50 @@ class AblationConfig:
     """Further train/planner.py flags for every run, as one string, e.g. --extra="--bonus 0.3"."""
 
 
+def arm_args(arm: str) -> tuple[str, ...]:
+    """train/planner.py flags of an arm: ``bot@0.8`` -> --teacher bot --bot-accuracy 0.8."""
+    teacher, _, accuracy = arm.partition("@")
+    return ("--teacher", teacher) + (("--bot-accuracy", accuracy) if accuracy else ())
+
+
+def arm_dir(arm: str) -> str:
+    return arm.replace("@", "-p")
+
+
+def check_arm(arm: str) -> bool:
+    teacher, at, accuracy = arm.partition("@")
+    if not at:
+        return teacher in ("none", "llm", "bot")
+    try:
+        return teacher == "bot" and 0.0 <= float(accuracy) <= 1.0
+    except ValueError:
+        return False
+
+
+def ci95(values) -> float | None:
+    """Half-width of the 95% Student-t confidence interval of the mean (None for one value)."""
+    from scipy import stats
+
+    values = np.asarray(values, float)
+    if len(values) < 2:
+        return None
+    return float(stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))
+
+
 def _job(cfg: AblationConfig, teacher: str, seed: int) -> experiments.Job:
-    args = ("--env", cfg.env, "--teacher", teacher, "--seed", str(seed), "--frames", str(cfg.frames),
+    args = (*arm_args(teacher), "--env", cfg.env, "--seed", str(seed), "--frames", str(cfg.frames),
             "--log-interval", str(cfg.log_interval), "--eval-episodes", str(cfg.eval_episodes), "--resume",
             "--no-progress", *shlex.split(cfg.extra))
     env = tuple(experiments.SINGLE_THREAD.items()) if cfg.jobs > 1 else ()
-    return experiments.Job(cfg.run_root / f"{teacher}-s{seed}", "jaxhrl.programs.planner", args, cfg.frames, env)
+    return experiments.Job(cfg.run_root / f"{arm_dir(teacher)}-s{seed}", "jaxhrl.programs.planner", args, cfg.frames,
+                           env)
 
 
 def summarise(cfg: AblationConfig) -> dict:
     out = {}
     for teacher in cfg.teachers:
-        runs = [[json.loads(ln) for ln in (cfg.run_root / f"{teacher}-s{s}" / "metrics.jsonl").read_text().splitlines()]
+        runs = [[json.loads(ln) for ln in
+                 (cfg.run_root / f"{arm_dir(teacher)}-s{s}" / "metrics.jsonl").read_text().splitlines()]
                 for s in cfg.seeds]
         final = [r[-1] for r in runs]
         figure = lambda key: [f.get(key) for f in final]  # noqa: E731
@@ -61,6 +98,7 @@ def summarise(cfg: AblationConfig) -> dict:
             "success_rate_std": float(np.std(figure("eval/success_rate"))),
             "return_mean_mean": float(np.mean(figure("eval/return_mean"))),
             "return_mean_std": float(np.std(figure("eval/return_mean"))),
+            "success_rate_ci95": ci95(figure("eval/success_rate")), "return_mean_ci95": ci95(figure("eval/return_mean")),
             "fps_mean": float(np.mean([np.mean([ln["fps"] for ln in r]) for r in runs])),
             "label_fraction": [f.get("teacher/label_fraction") for f in final],
             "labels": [f.get("teacher/labels") for f in final],
@@ -81,10 +119,13 @@ def plot(summary: dict, path: pathlib.Path, env: str) -> None:
     for teacher, s in summary.items():
         frames = np.array(s["curves"]["frames"])
         for ax, key in zip(axes, ("success_rate", "return_mean")):
-            curves = np.array([c[: len(frames)] for c in s["curves"][key]], float)
+            n = min(len(frames), *(len(c) for c in s["curves"][key]))
+            curves = np.array([c[:n] for c in s["curves"][key]], float)
             mean = curves.mean(0)
-            ax.plot(frames, mean, label=f"teacher {teacher}")
-            ax.fill_between(frames, curves.min(0), curves.max(0), alpha=0.2)
+            ax.plot(frames[:n], mean, label=f"teacher {teacher}")
+            if len(curves) > 1:  # 95% CI of the mean over seeds
+                half = np.array([ci95(curves[:, k]) for k in range(n)])
+                ax.fill_between(frames[:n], mean - half, mean + half, alpha=0.2)
     for ax, title in zip(axes, ("held-out success rate", "held-out return")):
         ax.set_xlabel("frames")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
@@ -96,13 +137,14 @@ def plot(summary: dict, path: pathlib.Path, env: str) -> None:
 
 
 def table(summary: dict) -> str:
-    rows = ["| teacher | seeds | frames | success (mean ± std) | return (mean ± std) | paper (return) | fps | labels |",
+    rows = ["| teacher | seeds | frames | success (mean ± 95% CI) | return (mean ± 95% CI) | paper (return) | fps | labels |",
             "|---|---|---|---|---|---|---|---|"]
     for teacher, s in summary.items():
         labels = "-" if s["labels"][0] is None else "/".join(str(int(x)) for x in s["labels"])
+        ci = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
         rows.append(f"| {teacher} | {len(s['seeds'])} | {s['frames']:,} | {s['success_rate_mean']:.3f} ± "
-                    f"{s['success_rate_std']:.3f} | {s['return_mean_mean']:.3f} ± {s['return_mean_std']:.3f} | "
-                    f"{PAPER.get(teacher, '-')} | {s['fps_mean']:.0f} | {labels} |")
+                    f"{ci(s['success_rate_ci95'])} | {s['return_mean_mean']:.3f} ± {ci(s['return_mean_ci95'])} | "
+                    f"{PAPER.get(teacher.partition('@')[0], '-')} | {s['fps_mean']:.0f} | {labels} |")
     return "\n".join(rows) + "\n"
 
 
@@ -110,8 +152,8 @@ def main(args=None) -> dict:
     cfg = cli.parse(AblationConfig, args, description=__doc__)
     if cfg.frames <= 0 or cfg.jobs <= 0 or not cfg.seeds:
         cli.fail("--frames and --jobs must be positive and --seeds non-empty")
-    if not set(cfg.teachers) <= {"none", "llm", "bot"}:
-        cli.fail(f"--teachers must be among none, llm, bot; got {' '.join(cfg.teachers)}")
+    if not cfg.teachers or not all(check_arm(t) for t in cfg.teachers):
+        cli.fail(f"--teachers must be among none, llm, bot, bot@P (P in [0, 1]); got {' '.join(cfg.teachers)}")
     cfg.run_root.mkdir(parents=True, exist_ok=True)
     jobs = [_job(cfg, t, s) for s in cfg.seeds for t in cfg.teachers]
     with tqdm.tqdm(total=len(jobs), desc="runs") as bar:

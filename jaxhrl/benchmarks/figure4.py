@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
 import shlex
+import sys
 
 import numpy as np
 
@@ -82,6 +84,8 @@ class Figure4Config:
     """Local runs at once (each then gets one XLA thread); ignored with --ray."""
     ray: str | None = None
     """Address of an existing Ray cluster (e.g. 10.0.0.5:6379, or "auto"): each run is one Ray task."""
+    ray_timeout: float = 30.0
+    """Seconds to wait for the Ray cluster to accept this driver before giving up."""
     ray_ship_code: bool = True
     """Upload this checkout as the Ray tasks' working_dir (nodes need only the Python environment)."""
     quick: bool = False
@@ -91,7 +95,9 @@ class Figure4Config:
     """Further train/flat.py flags for every flat run, one shell-quoted string, e.g.
     --flat-args="--a2c.num-steps 40 --a2c.recurrence 20" (the = keeps a leading -- a value)."""
     planner_args: str = ""
-    """Further train/planner.py flags for every planner run (trained and evaluation-only), as --flat-args."""
+    """Further train/planner.py flags for every trained planner run (dqn, llm-dqn), as --flat-args."""
+    fixed_planner_args: str = ""
+    """Further train/planner.py flags for the fixed planners (llm, bot), e.g. --llm.* flags."""
 
     def resolved(self) -> Figure4Config:
         """The config with --quick's values applied and run_root filled in."""
@@ -118,7 +124,7 @@ def validate(cfg: Figure4Config) -> None:
     for name in ("frames", "log_interval", "eval_episodes", "llm_episodes", "jobs"):
         if getattr(cfg, name) <= 0:
             raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
-    for name in ("flat_args", "planner_args"):
+    for name in ("flat_args", "planner_args", "fixed_planner_args"):
         try:
             shlex.split(getattr(cfg, name))
         except ValueError as err:
@@ -141,14 +147,15 @@ def jobs(cfg: Figure4Config) -> list[experiments.Job]:
                 if seed not in run_seeds(cfg, method):
                     continue
                 script, flags, trained = METHODS[method]
-                extra = shlex.split(cfg.flat_args if script == "jaxhrl.programs.flat" else cfg.planner_args)
+                extra = shlex.split(cfg.flat_args if script == "jaxhrl.programs.flat" else
+                                    cfg.planner_args if trained else cfg.fixed_planner_args)
                 if trained:
                     args = (*flags, "--env", level, "--seed", str(seed), "--frames", str(cfg.frames),
                             "--log-interval", str(cfg.log_interval), "--eval-episodes", str(cfg.eval_episodes),
                             "--resume", "--no-progress", *extra)
                 else:
                     episodes = cfg.llm_episodes if method == "llm" else cfg.eval_episodes
-                    args = (*flags, "--env", level, "--eval-episodes", str(episodes), "--no-progress", *extra)
+                    args = (*flags, "--env", level, "--eval-episodes", str(episodes), *extra)
                 out.append(experiments.Job(cfg.run_root / level / f"{method}-s{seed}", script, args,
                                            cfg.frames if trained else None, env))
     return out
@@ -238,6 +245,17 @@ def main(args=None) -> dict:
     cfg = cli.parse(Figure4Config, args, description=__doc__).resolved()
     try:
         validate(cfg)
+    except cli.UsageError as err:
+        cli.fail(str(err))
+    if cfg.ray:  # before anything is written: a cluster that cannot be used leaves no run root
+        try:
+            experiments.connect_ray(cfg.ray, cfg.ray_ship_code, cfg.ray_timeout)
+        except experiments.ClusterError as err:
+            print(f"error: {err}", file=sys.stderr, flush=True)
+            # not SystemExit: a ray.init given up on may hold threads that would keep the
+            # interpreter from exiting
+            os._exit(2)
+    try:
         cli.ensure_writable_dir(cfg.run_root)
     except cli.UsageError as err:
         cli.fail(str(err))

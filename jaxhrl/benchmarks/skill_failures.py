@@ -52,7 +52,7 @@ def main(argv=None) -> dict:
     from jaxhrl.skills.evaluation import evaluate
     from jaxhrl.skills.training import load_policy
 
-    cfg, _, params, act = load_policy(args.run_dir)
+    cfg, _, params, act = cli.load_run(load_policy, args.run_dir)
     if cfg.skill not in ("goto", "pickup"):
         cli.fail(f"the run's skill is {cfg.skill!r}: this benchmark reads goto and pickup skills")
     env_id = args.env or cfg.env

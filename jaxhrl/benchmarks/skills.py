@@ -1,10 +1,12 @@
 """Skill benchmark: success on each skill's hardest curriculum level and on commanded goals.
 
 Example: python benchmarks/skills.py --skills-dir skills --episodes 200
-For each skill run folder <skills-dir>/<skill> (as written by train/skills.py) prints success over
-held-out episodes (a) on the skill's hardest curriculum level and (b) inside GoToImpUnlock when
-commanded with random achievable goals from states the BabyAI bot reached (see jaxhrl/skills/commanded.py),
-with mean steps to success. The last line is one JSON object.
+For each skill run folder <skills-dir>/<skill> prints success over held-out episodes (a) on the
+skill's hardest curriculum level and (b) commanded inside each test level that can need the skill:
+random achievable goals from states the BabyAI bot reached playing the level's own mission (the
+`jaxhrl.env.midway` levels, on held-out seeds). UnblockPickup never needs unlock (no locked door);
+GoToObjMazeOpen needs only goto and pickup (every door is open). The last line is one JSON object
+{skill: {"level": x, "commanded": {test level: y, ...}}}.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import dataclasses
 import json
 import pathlib
 
-from jaxhrl.env import grammar  # noqa: E402
+from jaxhrl.env import grammar
 from jaxhrl.runs import cli
 
 
@@ -23,10 +25,8 @@ class Args:
     """Folder holding one train/skills.py run folder per skill (goto, open, pickup, unlock)."""
     episodes: int = 200
     """Held-out episodes per measurement."""
-    commanded_env: str = "BabyAI-GoToImpUnlock-v0"
-    """Level in which skills are commanded."""
-    max_option_steps: int = 128
-    """Steps a commanded skill gets to reach its goal."""
+    greedy: bool = False
+    """Argmax actions instead of sampling them (the planner samples skill actions)."""
 
 
 def main(argv=None) -> dict:
@@ -36,23 +36,27 @@ def main(argv=None) -> dict:
         cli.fail(f"no skill run folders under {str(args.skills_dir)!r}")
     if args.episodes <= 0:
         cli.fail("--episodes must be positive")
-    from jaxhrl.env import levels
-    from jaxhrl.skills.commanded import commanded_success
+    from jaxhrl.env import levels, midway
     from jaxhrl.skills.evaluation import evaluate
     from jaxhrl.skills.training import load_policy
 
     result = {}
-    print(f"{'skill':8s} {'hardest level':30s} {'level':>6s} {'commanded':>10s} {'steps':>6s}")
+    names = list(midway.TEST_LEVELS)
+    print(f"{'skill':8s} {'hardest level':38s} {'level':>6s} " + " ".join(f"{n[:15]:>15s}" for n in names))
     for skill, run_dir in runs.items():
-        cfg, _, params, act = load_policy(run_dir)
+        cfg, _, params, act = cli.load_run(load_policy, run_dir)
+
+        def success(env_id):
+            return evaluate(act, params, env_id, args.episodes, cfg.net.memory, cfg.view, args.greedy,
+                            obs=cfg.obs)["success_rate"]
+
         hardest = levels.SCENES[skill][-1][-1].env_id
-        level = evaluate(act, params, hardest, args.episodes, cfg.net.memory, cfg.view)["success_rate"]
-        cmd = commanded_success(act, params, skill, args.commanded_env, args.episodes, cfg.net.memory, cfg.view,
-                                max_steps=args.max_option_steps)
-        result[skill] = {"level": level, "commanded": cmd["success_rate"],
-                         "commanded_mean_steps": cmd["mean_steps_to_success"]}
-        steps = "-" if cmd["mean_steps_to_success"] is None else f"{cmd['mean_steps_to_success']:.0f}"
-        print(f"{skill:8s} {hardest:30s} {level:6.2f} {cmd['success_rate']:10.2f} {steps:>6s}", flush=True)
+        commanded = {f"BabyAI-{name}-v0": success(midway.env_id(skill, name))
+                     for name, (_, _, skills) in midway.TEST_LEVELS.items() if skill in skills}
+        result[skill] = {"level": success(hardest), "commanded": commanded}
+        cells = [f"{commanded[f'BabyAI-{n}-v0']:15.3f}" if f"BabyAI-{n}-v0" in commanded else f"{'-':>15s}"
+                 for n in names]
+        print(f"{skill:8s} {hardest:38s} {result[skill]['level']:6.3f} " + " ".join(cells), flush=True)
     print(json.dumps(result))
     return result
 

@@ -37,7 +37,14 @@ class Args:
     per_episode: int = 8
     """At most this many states per episode (long, wandering episodes would dominate)."""
     verbose_prompt: bool = False
-    """Use the verbose state text instead of the compact one."""
+    """With --state rooms: the verbose room text instead of the compact one."""
+    state: str = "areas"
+    """State text: areas (by reachability) or rooms (room by room)."""
+    decodes: str = "score,grammar"
+    """Comma-separated ways the embedded model answers, each measured: score (rank the candidate
+    goals by log-likelihood), grammar (sample under the 48-answer grammar)."""
+    candidates: str = "achievable"
+    """Goals the score decoder ranks: achievable, present or all."""
     n_threads: int = 1
     """llama.cpp threads for the embedded backend (1 unless the machine is otherwise idle)."""
     base_url: str = ""
@@ -93,13 +100,29 @@ def agreement(labels: np.ndarray, oracle: np.ndarray) -> dict[str, float]:
             "color": rate(lambda c: c.color), "type": rate(lambda c: c.type)}
 
 
-def run_backend(name: str, args: Args, states) -> dict:
+def confusion(labels: np.ndarray, oracle: np.ndarray) -> dict[str, dict[str, int]]:
+    """Oracle skill -> label skill (or "none": missing or invalid) -> count."""
+    table = {s: dict.fromkeys((*grammar.SKILLS, "none"), 0) for s in grammar.SKILLS}
+    for got, want in zip(labels, oracle):
+        table[grammar.CHOICES[want].skill][grammar.CHOICES[got].skill if got >= 0 else "none"] += 1
+    return table
+
+
+def confusion_lines(table: dict) -> list[str]:
+    cols = (*grammar.SKILLS, "none")
+    lines = ["  oracle \\ label " + " ".join(f"{c:>7s}" for c in cols)]
+    lines += [f"  {s:>15s} " + " ".join(f"{row[c]:7d}" for c in cols) for s, row in table.items()]
+    return lines
+
+
+def run_backend(name: str, args: Args, states, decode: str = "grammar") -> dict:
     from jaxhrl.teachers.cache import LLMConfig, make_llm_teacher, stats_of
 
     options = {"n_threads": args.n_threads} if name == "embedded" else {
         "base_url": args.base_url, "model": args.model, "structured": args.structured,
         "api_key_env": args.api_key_env}
-    config = LLMConfig(compact=not args.verbose_prompt, timeout=args.timeout, queue_size=len(states) + 1)
+    config = LLMConfig(compact=not args.verbose_prompt, timeout=args.timeout, queue_size=len(states) + 1,
+                       state=args.state, decode=decode, candidates=args.candidates)
     with tempfile.TemporaryDirectory() as run_dir:
         teacher = make_llm_teacher(run_dir, name, config, **options)
         start = time.monotonic()
@@ -112,10 +135,12 @@ def run_backend(name: str, args: Args, states) -> dict:
         labels, _ = teacher.lookup(keys)
         s = stats_of(teacher)
         teacher.close()
-    figures = agreement(labels, np.array([c for _, c in states]))
+    oracle = np.array([c for _, c in states])
+    figures = agreement(labels, oracle)
+    figures["confusion"] = confusion(labels, oracle)
     answered = s["labels"] + s["invalid"]
     figures.update(
-        invalid_rate=s["invalid"] / max(1.0, answered), failed=s["failed"], errors=s["errors"],
+        invalid_rate=s["invalid"] / max(1.0, answered), absent=s["absent"], failed=s["failed"], errors=s["errors"],
         timeouts=s["timeouts"], latency_p50=s["latency_p50"], latency_p95=s["latency_p95"],
         prompt_tokens=s["prompt_tokens"], cache_hit_rate=1 - s["queued"] / len(states),
         labels_per_s=answered / wall, observe_ms=1e3 * observe_s, wall_s=wall)
@@ -132,19 +157,34 @@ def main(argv=None) -> dict:
         cli.fail("the openai backend needs --base-url and --model")
     if min(args.states, args.every, args.per_episode) <= 0:
         cli.fail("--states, --every and --per-episode must be positive")
+    decodes = [d for d in args.decodes.split(",") if d]
+    if not decodes or not set(decodes) <= {"score", "grammar"}:
+        cli.fail(f"--decodes must be among score, grammar; got {args.decodes!r}")
+    if args.state not in ("areas", "rooms") or args.candidates not in ("achievable", "present", "all"):
+        cli.fail("--state must be areas or rooms and --candidates achievable, present or all")
+    try:
+        from jaxhrl.env.envs import check_env_id
+
+        check_env_id(args.env_id)
+    except ValueError as err:
+        cli.fail(str(err))
     states, sampling = sample_states(args.env_id, args.states, args.every, args.per_episode)
     oracle = np.array([c for _, c in states])
     # BabyAI says "go to a red ball" as often as "the": the same goal.
     mission = np.array([-1 if (i := grammar.parse(env.mission.replace(" a ", " the "))) is None else i
                         for env, _ in states])
-    result = {"env": args.env_id, "states": len(states), "prompt": "verbose" if args.verbose_prompt else "compact",
+    prompt_kind = args.state if args.state == "areas" else ("verbose" if args.verbose_prompt else "compact")
+    result = {"env": args.env_id, "states": len(states), "prompt": prompt_kind, "candidates": args.candidates,
               **sampling, "mission_as_goal": agreement(mission, oracle)}
     print(f"{len(states)} states from {sampling['episodes']} episodes; mission-as-goal exact "
           f"{result['mission_as_goal']['exact']:.2f}", file=sys.stderr)
-    for name in backends:
-        result[name] = run_backend(name, args, states)
-        r = result[name]
-        print(f"{name:10s} exact {r['exact']:.2f} skill {r['skill']:.2f} color {r['color']:.2f} type "
+    runs = [(f"embedded_{d}", "embedded", d) for d in decodes] if "embedded" in backends else []
+    runs += [("openai", "openai", "grammar")] if "openai" in backends else []
+    for label, name, decode in runs:
+        result[label] = run_backend(name, args, states, decode)
+        r = result[label]
+        print("\n".join(confusion_lines(r["confusion"])), file=sys.stderr)
+        print(f"{label:17s} exact {r['exact']:.2f} skill {r['skill']:.2f} color {r['color']:.2f} type "
               f"{r['type']:.2f} invalid {r['invalid_rate']:.2f} p50 {r['latency_p50']:.2f}s p95 "
               f"{r['latency_p95']:.2f}s tokens {r['prompt_tokens']:.0f} hit {r['cache_hit_rate']:.2f}", flush=True)
     print(json.dumps(result))

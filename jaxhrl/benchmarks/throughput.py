@@ -18,7 +18,8 @@ import platform
 import statistics
 import time
 
-from jaxhrl.env import envs  # noqa: E402
+from jaxhrl.env import envs
+from jaxhrl.nets.actor_critic import NetworkConfig
 from jaxhrl.runs import cli
 
 
@@ -38,6 +39,8 @@ class Args:
     """Repeats of each measurement; medians are reported."""
     seed: int = 0
     """Seed of levels, actions and parameters."""
+    net: NetworkConfig = NetworkConfig()
+    """The skill network measured (bow_film_learner_frames_per_s: the same with --net.arch bow_film)."""
 
 
 def env_only_steps_per_s(args: Args, fast: bool) -> float:
@@ -63,10 +66,11 @@ def _ppo(args: Args, fast: bool):
     from jaxhrl.env.vecenv import VecEnv
     from jaxhrl.rl import learners
     from jaxhrl.rl.rollout import RolloutCollector
-    from jaxhrl.skills.training import SkillTrainConfig, build
+    from jaxhrl.skills.config import SkillTrainConfig
+    from jaxhrl.skills.training import build
 
     cfg = SkillTrainConfig(skill="goto", run_dir=pathlib.Path("unused"), env=args.env, view=args.view,
-                           seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs))
+                           seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs), net=args.net)
     _, state, update, act, value = build(cfg)
     vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast)
     collector = RolloutCollector(vec, act, value, cfg.ppo.num_steps, cfg.ppo.recurrence, cfg.net.memory,
@@ -129,6 +133,8 @@ MEASUREMENTS = {
     "train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=False),
     "overlap_train_frames_per_s": lambda a: train_frames_per_s(a, fast=True, overlap=True),
     "learner_frames_per_s": learner_frames_per_s,
+    "bow_film_learner_frames_per_s": lambda a: learner_frames_per_s(
+        dataclasses.replace(a, net=dataclasses.replace(a.net, arch="bow_film"))),
     "minigrid_reset_ms": lambda a: reset_ms(a, fast=False),
     "fast_reset_ms": lambda a: reset_ms(a, fast=True),
 }

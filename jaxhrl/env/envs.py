@@ -17,10 +17,8 @@ import gymnasium as gym
 import minigrid  # noqa: F401  (registers the MiniGrid and BabyAI ids)
 import numpy as np
 
-from jaxhrl.env import (
-    fast_reset,
-    vocab,  # noqa: F401  (levels registers the JaxHRL-* ids)
-)
+from jaxhrl.env import fast_reset, vocab
+from jaxhrl.env import levels, midway  # noqa: F401  (register the JaxHRL-* ids)
 
 # Evaluation episodes use seeds at or above this; training seeds are drawn below it, so the two
 # sets of generated levels never share a seed.

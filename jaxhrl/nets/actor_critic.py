@@ -13,7 +13,7 @@ Two formulation choices come from measurements on a 2-core CPU (docs/design.md):
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import Callable, Literal
 
 import flax.linen as nn
 import jax
@@ -42,9 +42,18 @@ class NetworkConfig:
     head: int = 64
     """Hidden units of the actor and critic heads."""
     film: bool = False
-    """Also condition the image features on the goal before the memory (FiLM: per-channel scale
-    and shift of the last conv's output from the goal embedding, as BabyAI's own models do). Off:
-    rl-starter-files' / the paper's basic model, where the goal only meets the LSTM's output."""
+    """basic: also condition the image features on the goal before the memory (FiLM: per-channel
+    scale and shift of the last conv's output from the goal embedding, as BabyAI's own models do).
+    Off: rl-starter-files' / the paper's basic model, where the goal only meets the LSTM's output."""
+    arch: Literal["basic", "bow_film"] = "basic"
+    """basic: the paper's image encoder (2x2 convs over one-hot ids, --net.conv). bow_film: BabyAI
+    1.1's: a learned embedding per cell attribute summed per cell (bag of words), a 3x3 conv, then
+    --net.film-blocks residual 3x3-conv blocks FiLM-conditioned on the goal, no pooling before
+    them, one 2x2 max-pool after; then the same LSTM memory and heads."""
+    channels: int = 32
+    """bow_film: width of the cell embedding and of every 3x3 conv."""
+    film_blocks: int = 2
+    """bow_film: residual FiLM blocks."""
     state_ids: int = NUM_STATE_IDS
     """Ids of the state channel: 3 in minigrid's encoding; the full observation (FullyObsWrapper
     style, `envs.full_image`) writes the agent's direction 0..3 there, so it needs 4."""
@@ -95,6 +104,41 @@ class ImageEncoder(nn.Module):
             if i == 0:
                 x = max_pool2(x)
         return x.reshape(x.shape[0], -1)
+
+
+class Conv3x3(nn.Module):
+    """SAME 3x3 convolution as nine shifted slices + Dense (the `Conv2x2` form, for the same reason)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x):  # [B, W, H, C] -> [B, W, H, features]
+        w, h = x.shape[1:3]
+        padded = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+        patches = jnp.concatenate([padded[:, i:i + w, j:j + h] for i in range(3) for j in range(3)], axis=-1)
+        return nn.Dense(self.features)(patches)
+
+
+class BowFilmEncoder(nn.Module):
+    """uint8 ids [B, V, V, 3] and goal [B, G] -> features [B, F] (BabyAI 1.1's encoder, see
+    `NetworkConfig.arch`). The bag-of-words embedding is one Dense over the concatenated one-hot
+    ids: the sum of one learned vector per attribute value, without an embedding gather (slow in
+    the backward pass on XLA:CPU)."""
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, image, goal):
+        image = image.astype(jnp.int32)
+        sizes = (NUM_OBJECT_IDS, NUM_COLOR_IDS, self.cfg.state_ids)
+        onehot = jnp.concatenate([jax.nn.one_hot(image[..., c], n) for c, n in enumerate(sizes)], axis=-1)
+        c = self.cfg.channels
+        x = nn.relu(Conv3x3(c, name="stem")(nn.Dense(c, name="bow")(onehot)))
+        for i in range(self.cfg.film_blocks):
+            scale, shift = jnp.split(nn.Dense(2 * c, name=f"film_{i}")(goal), 2, axis=-1)
+            y = Conv3x3(c, name=f"block_{i}")(x)
+            x = x + nn.relu(y * (1.0 + scale[:, None, None]) + shift[:, None, None])  # residual FiLM
+        return max_pool2(x).reshape(x.shape[0], -1)
 
 
 class GoalEncoder(nn.Module):
@@ -199,8 +243,11 @@ class ActorCritic(nn.Module):
     def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset):
         t, b = image.shape[:2]
         goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
-        film = goal.reshape(t * b, -1) if self.cfg.film else None
-        features = ImageEncoder(self.cfg)(image.reshape(t * b, *image.shape[2:]), film)
+        frames = image.reshape(t * b, *image.shape[2:])
+        if self.cfg.arch == "bow_film":
+            features = BowFilmEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
+        else:
+            features = ImageEncoder(self.cfg)(frames, goal.reshape(t * b, -1) if self.cfg.film else None)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
         carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
         x = jnp.concatenate([memory, goal], axis=-1)

@@ -9,6 +9,7 @@ from typing import Literal
 
 from jaxhrl.nets.planner import PlannerNetConfig
 from jaxhrl.planner import dqn
+from jaxhrl.runs.config import FRACTION
 from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
 from jaxhrl.teachers.cache import LLMConfig
 
@@ -16,7 +17,8 @@ from jaxhrl.teachers.cache import LLMConfig
 @dataclasses.dataclass(frozen=True)
 class PlannerTrainConfig:
     run_dir: pathlib.Path = pathlib.Path("runs/planner")
-    """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json, the label cache."""
+    """Output folder: metrics.jsonl, tensorboard/, checkpoints/, replay/, config.json and (teacher llm)
+    the label cache llm_labels.sqlite."""
     env: str = "BabyAI-GoToImpUnlock-v0"
     """Level (any BabyAI level, any grid size)."""
     teacher: Literal["llm", "bot", "none"] = "llm"
@@ -41,6 +43,15 @@ class PlannerTrainConfig:
     state instead of the transition's taken choice."""
     query_interval: int = 160
     """At most one new teacher query per this many frames of each env (the paper's query interval)."""
+    label_lag_frames: int = -1
+    """Bounded lag: once an env's queried decision state has gone this many of its frames
+    without a label, training waits for that label (0: wait at once, the paper's synchronous
+    querying; -1: never wait). With --query-interval 1 every decision is labelled."""
+    label_lag_s: float = -1.0
+    """Bounded lag in seconds: training waits for a queried label older than this (-1: never)."""
+    bot_accuracy: float = dataclasses.field(default=1.0, metadata={"range": FRACTION})
+    """--teacher bot: the probability of the oracle's label; otherwise a uniformly random goal
+    naming an object on the grid (seeded by --seed and the state, so runs repeat)."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (train/skills.py run folders)."""
     log_interval: int = 20_000

@@ -24,7 +24,7 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
     after every frame (the GIF writer uses it)."""
     width = min(episodes, max_parallel)
     vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), skills.view, fast=fast,
-                 keep_final_grids=True)
+                 keep_final_grids=True, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, max_option_frames, gamma,
                           jax.random.key(0) if key is None else key)
     results, options, achieved = {}, np.zeros(width, np.int64), []

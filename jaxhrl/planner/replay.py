@@ -93,8 +93,19 @@ class ReplayBuffer:
         np.savez_compressed(path, cursor=self.cursor, **{k: v[:n] for k, v in self.data.items()})
 
     def load(self, path) -> None:
-        with np.load(path) as f:
-            n = len(f["action"])
-            for k, v in self.data.items():
-                v[:n] = f[k]
-            self.size, self.cursor = n, int(f["cursor"])
+        """Read a file of `save`; ValueError (the buffer unchanged) if it is damaged or was saved
+        for another grid or capacity."""
+        try:
+            with np.load(path) as f:
+                arrays = {k: f[k] for k in self.data}
+                cursor = int(f["cursor"])
+        except Exception as err:  # noqa: BLE001 - any damage (zip, zlib, npy header, missing key)
+            raise ValueError(f"{path} is not a replay file ({type(err).__name__})") from None
+        n = len(arrays["action"])
+        shapes_ok = all(a.shape == (n, *v.shape[1:]) and a.dtype == v.dtype for a, v in
+                        ((arrays[k], v) for k, v in self.data.items()))
+        if not shapes_ok or n > self.capacity or not 0 <= cursor < self.capacity or (n < self.capacity and cursor != n):
+            raise ValueError(f"{path} does not fit this replay buffer (grid, capacity or cursor)")
+        for k, v in self.data.items():
+            v[:n] = arrays[k]
+        self.size, self.cursor = n, cursor

@@ -45,14 +45,19 @@ def build(cfg: PlannerTrainConfig):
 
 
 class _Teaching:
-    """The teacher's side of the loop: rate-limited offers, label merging, its log figures."""
+    """The teacher's side of the loop: rate-limited offers, label merging, the bounded-lag
+    waits, its log figures."""
 
     def __init__(self, teacher, cfg: PlannerTrainConfig):
         self.teacher, self.cfg = teacher, cfg
         self.keys = np.zeros(cfg.num_envs, np.int64)  # teacher key of each env's option start
         self.last_query = np.full(cfg.num_envs, -(10**9), np.int64)  # env frame of its last query
-        self.blocked_s = 0.0  # time spent inside teacher calls (should stay ~0: none may block)
+        self.blocked_s = 0.0  # time spent inside non-blocking teacher calls (should stay ~0)
         self.sampled = self.labelled = 0
+        self.decisions: list[int] = []  # keys of the option starts since the last log line
+        self.bounded = cfg.label_lag_frames >= 0 or cfg.label_lag_s >= 0
+        self.waiting: dict[int, tuple[int, int, float]] = {}  # env -> (key, env frame, time) of its open query
+        self.wait_s, self.waits = 0.0, 0
 
     def offer(self, runner: OptionRunner, idx, env_frames: np.ndarray) -> None:
         if self.teacher is None:
@@ -60,10 +65,33 @@ class _Teaching:
         t = time.perf_counter()
         for i in idx:
             query = env_frames[i] - self.last_query[i] >= self.cfg.query_interval
-            self.keys[i] = self.teacher.observe(runner.vec.envs[i], query)
+            self.keys[i] = key = self.teacher.observe(runner.vec.envs[i], query)
+            self.decisions.append(key)
             if query:
                 self.last_query[i] = env_frames[i]
+                if self.bounded:
+                    self.waiting[i] = (key, env_frames[i], t)
         self.blocked_s += time.perf_counter() - t
+
+    def bound_lag(self, env_frames: np.ndarray) -> None:
+        """Bounded-lag mode: wait for each queried label that is older than the bound, in
+        frames of its env or in seconds. Off by default (the loop never waits)."""
+        if not self.waiting:
+            return
+        wait = getattr(self.teacher, "wait", None)  # teachers that answer at once have nothing to wait for
+        now = time.perf_counter()
+        cfg = self.cfg
+        for i, (key, frame, since) in list(self.waiting.items()):
+            if wait is None or wait(key, 0):
+                del self.waiting[i]
+            elif ((cfg.label_lag_frames >= 0 and env_frames[i] - frame >= cfg.label_lag_frames)
+                  or (cfg.label_lag_s >= 0 and now - since >= cfg.label_lag_s)):
+                t = time.perf_counter()
+                # A request is bounded by its timeout and retries, so this wait ends.
+                wait(key, (cfg.llm.retries + 1) * (cfg.llm.timeout + cfg.llm.max_delay))
+                self.wait_s += time.perf_counter() - t
+                self.waits += 1
+                del self.waiting[i]
 
     def labels(self, keys: np.ndarray):
         if self.teacher is None:
@@ -80,8 +108,13 @@ class _Teaching:
             return {}
         out = dict(self.teacher.stats())
         out["teacher/label_fraction"] = self.labelled / max(1, self.sampled)
+        _, has = self.teacher.lookup(np.array(self.decisions, np.int64))
+        out["teacher/decision_label_fraction"] = float(has.mean()) if len(has) else 0.0
+        out["teacher/decisions"] = float(len(self.decisions))
         out["teacher/blocked_s"] = self.blocked_s
+        out["teacher/wait_s"], out["teacher/waits"] = self.wait_s, float(self.waits)
         self.sampled = self.labelled = 0
+        self.decisions = []
         return out
 
 
@@ -98,10 +131,14 @@ def train(cfg: PlannerTrainConfig) -> dict:
     net, state, q_values, update = build(cfg)
     run = Run(cfg, desc=f"planner {cfg.teacher} {cfg.env}", sidecar="replay")
     fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None}
-    state, host, replay_file = run.start(state, fresh)
     replay = ReplayBuffer(cfg.dqn.buffer_size, grid_shape(cfg.env))
-    if replay_file is not None:
-        replay.load(replay_file)
+
+    def load_replay(path, saved):
+        replay.load(path)
+        if "replay_size" in saved and (replay.size, replay.cursor) != (saved["replay_size"], saved["replay_cursor"]):
+            raise ValueError(f"{path} holds {replay.size} options, its checkpoint {saved['replay_size']}")
+
+    state, host, _ = run.start(state, fresh, load_replay)
     nstep = NStep(cfg.dqn.n_step)
     rng = np.random.default_rng(cfg.seed)
     if host["rng"]:
@@ -109,10 +146,11 @@ def train(cfg: PlannerTrainConfig) -> dict:
     frames, options, grad_steps = host["frames"], host["options"], host["grad_steps"]
 
     vec = VecEnv(cfg.env, cfg.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), skills.view,
-                 episodes=host["episodes"], keep_final_grids=True)
+                 episodes=host["episodes"], keep_final_grids=True, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, cfg.max_option_frames, cfg.gamma,
                           jax.random.fold_in(jax.random.key(cfg.seed + 1), frames))
-    teaching = _Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir), cfg)
+    teaching = _Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
+                                      seed=cfg.seed), cfg)
     env_frames = np.zeros(cfg.num_envs, np.int64)
     window = {"returns": [], "successes": [], "option_frames": [], "achieved": [], "losses": []}
     last, t_log, frames_log = {}, time.perf_counter(), frames
@@ -130,6 +168,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
             if len(idx):
                 runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent))
                 teaching.offer(runner, idx, env_frames)
+            teaching.bound_lag(env_frames)
             future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus) if work else None
             ends = runner.step()
             if future is not None:
@@ -165,7 +204,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
             last.update(teaching.pop_stats())
             run.commit(state, {"frames": frames, "options": options, "grad_steps": grad_steps,
-                               "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state}, last, replay.save)
+                               "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state,
+                               "replay_size": replay.size, "replay_cursor": replay.cursor}, last, replay.save)
             run.bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.3f}")
             window = {k: [] for k in window}
             next_log += cfg.log_interval

@@ -36,11 +36,8 @@ def main(args=None) -> dict:
     from jaxhrl.planner.training import load_planner
     from jaxhrl.skills.frozen import load_skills
 
-    try:
-        train_cfg, params, q_values = load_planner(cfg.run_dir)
-    except FileNotFoundError:
-        cli.fail(f"{str(cfg.run_dir)!r} has no checkpoint yet")
-    skills = load_skills(cfg.skills_dir or train_cfg.skills_dir)
+    train_cfg, params, q_values = cli.load_run(load_planner, cfg.run_dir)
+    skills = cli.load_run(load_skills, cfg.skills_dir or train_cfg.skills_dir)
     env_id = cfg.env or train_cfg.env
     choose = greedy_dqn(q_values, params, train_cfg.mask_absent)
     result = evaluate_planner(choose, env_id, cfg.episodes, skills, train_cfg.max_option_frames, train_cfg.gamma)

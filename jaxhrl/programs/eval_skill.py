@@ -22,6 +22,8 @@ class EvalConfig:
     """Level to evaluate on; default: the level the run trained on."""
     greedy: bool = False
     """Argmax actions instead of sampling them from the policy."""
+    bot_agreement: bool = False
+    """Also report how often the policy's action equals the BabyAI bot's on the states it meets."""
 
 
 def main(args=None) -> dict:
@@ -30,13 +32,10 @@ def main(args=None) -> dict:
     from jaxhrl.skills.evaluation import evaluate
     from jaxhrl.skills.training import load_policy
 
-    try:
-        train_cfg, _, params, act = load_policy(cfg.run_dir)
-    except FileNotFoundError:
-        cli.fail(f"{str(cfg.run_dir)!r} has no checkpoint yet")
+    train_cfg, _, params, act = cli.load_run(load_policy, cfg.run_dir)
     env_id = cfg.env or train_cfg.env
     result = evaluate(act, params, env_id, cfg.episodes, train_cfg.net.memory, train_cfg.view, cfg.greedy,
-                      obs=train_cfg.obs)
+                      obs=train_cfg.obs, bot_agreement=cfg.bot_agreement)
     line = {"env": env_id, "episodes": cfg.episodes, **result}
     print(json.dumps(line))
     return line

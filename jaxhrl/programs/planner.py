@@ -17,40 +17,64 @@ the replay beside each checkpoint in <run-dir>/replay/ and (teacher llm) the lab
 from __future__ import annotations
 
 import json
+import sqlite3
 import sys
 
 from jaxhrl.env import envs, grammar
 from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
 from jaxhrl.runs import cli
+from jaxhrl.teachers.cache import DB_NAME
 
+LABEL_FILE = DB_NAME  # the LLM teacher's label cache in the run folder
 FIXED_DOC = """Evaluate a planner that needs no training on held-out episodes and print one JSON line:
 the BabyAI-bot oracle (the upper bound with these skills), the LLM asked at every decision, or a
 human. Example: jaxhrl-planner --planner bot --eval-episodes 200"""
 
 
 def validate(cfg):
-    """Check user input before anything is written; returns the config to run."""
+    """Check user input before anything is written; returns the config to run (with --resume, the
+    saved one, which is checked the same way)."""
+    fixed = isinstance(cfg, FixedPlannerConfig)
+    if not fixed:
+        cfg = cli.resume_or_new(cfg)
     try:
         envs.check_env_id(cfg.env)
     except ValueError as err:
         raise cli.UsageError(str(err)) from None
-    positive = ["eval_episodes", "max_option_frames", "query_interval"]
-    if isinstance(cfg, PlannerTrainConfig):
-        positive += ["frames", "log_interval", "num_envs"]
-    for name in positive:
-        if getattr(cfg, name) <= 0:
-            raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
-    if not all((cfg.skills_dir / s / "config.json").exists() for s in grammar.SKILLS):
-        raise cli.UsageError(f"--skills-dir {str(cfg.skills_dir)!r} lacks one of {'/'.join(grammar.SKILLS)}")
-    fixed = isinstance(cfg, FixedPlannerConfig)
+    cli.check_ranges(cfg)
+    if not fixed and cfg.dqn.warmup > cfg.dqn.buffer_size:
+        raise cli.UsageError(f"--dqn.warmup {cfg.dqn.warmup} exceeds --dqn.buffer-size {cfg.dqn.buffer_size}: "
+                             "no gradient step would ever run")
+    check_skills(cfg.skills_dir)
     uses_llm = cfg.planner == "llm" if fixed else cfg.teacher == "llm"
     if uses_llm and cfg.llm.backend == "openai" and not (cfg.llm.base_url and cfg.llm.model):
         raise cli.UsageError("--llm.backend openai needs --llm.base-url and --llm.model")
+    if uses_llm and cfg.llm.backend == "embedded":
+        from jaxhrl.teachers.backends import smollm2_path
+
+        try:
+            smollm2_path()
+        except FileNotFoundError as err:
+            raise cli.UsageError(str(err)) from None
     if fixed:
         return cfg
-    cfg = cli.resume_or_new(cfg)
     cli.ensure_writable_dir(cfg.run_dir)
     return cfg
+
+
+def check_skills(skills_dir) -> None:
+    """The four skill run folders exist and their config.json files load (checkpoints are read,
+    newest intact first, when the skills are loaded)."""
+    from jaxhrl.runs import config as run_config
+    from jaxhrl.skills.config import read_config
+
+    if not all((skills_dir / s / "config.json").exists() for s in grammar.SKILLS):
+        raise cli.UsageError(f"--skills-dir {str(skills_dir)!r} lacks one of {'/'.join(grammar.SKILLS)}")
+    for skill in grammar.SKILLS:
+        try:
+            read_config(skills_dir / skill)
+        except run_config.ConfigError as err:
+            raise cli.UsageError(str(err)) from None
 
 
 def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
@@ -109,11 +133,14 @@ def main(args=None) -> dict:
     except cli.UsageError as err:
         cli.fail(str(err))
     if isinstance(cfg, FixedPlannerConfig):
-        line = evaluate_fixed_planner(cfg)
+        try:
+            line = evaluate_fixed_planner(cfg)
+        except sqlite3.DatabaseError as err:
+            cli.fail(f"{cfg.run_dir / LABEL_FILE} is damaged ({err}); move it aside to start a new label cache")
     else:
         from jaxhrl.planner.training import train  # imports JAX: after validation, so errors are fast
 
-        line = train(cfg)
+        line = cli.run_trainer(train, cfg, label_file=LABEL_FILE)
     print(json.dumps(line))
     return line
 

@@ -26,9 +26,12 @@ def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
             envs.check_env_id(cfg.env)
         except ValueError as err:
             raise cli.UsageError(str(err)) from None
-    for name in ("frames", "log_interval", "eval_episodes"):
-        if getattr(cfg, name) <= 0:
-            raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
+    cli.check_ranges(cfg)
+    if cfg.imitation.frames:
+        sequences = cfg.learner.num_envs * cfg.learner.num_steps // cfg.learner.recurrence
+        if sequences % cfg.imitation.minibatches:
+            raise cli.UsageError(f"--imitation.minibatches {cfg.imitation.minibatches} does not divide the "
+                                 f"{sequences} sequences of a rollout")
     if cfg.view < 3 or cfg.view % 2 == 0:
         raise cli.UsageError(f"--view must be odd and >= 3, got {cfg.view}")
     if cfg.warm_start.run is not None:
@@ -57,7 +60,7 @@ def run(cfg: PolicyTrainConfig) -> dict:
         cli.fail(str(err))
     from jaxhrl.skills.training import train  # imports JAX: after validation, so errors are fast
 
-    last = train(cfg)
+    last = cli.run_trainer(train, cfg)
     print(json.dumps(last))
     return last
 

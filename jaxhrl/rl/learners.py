@@ -49,6 +49,8 @@ class PPOConfig:
     """Normalise advantages per minibatch (the original did not)."""
 
     def __post_init__(self):
+        if min(self.num_envs, self.num_steps, self.recurrence, self.minibatches) <= 0:
+            return  # a non-positive size: `runs.config.check_ranges` reports it, naming the option
         if self.num_steps % self.recurrence:
             raise ValueError("num_steps must be a multiple of recurrence")
         sequences = self.num_envs * self.num_steps // self.recurrence
@@ -82,7 +84,7 @@ class A2CConfig:
     """Global gradient-norm clip."""
 
     def __post_init__(self):
-        if self.num_steps % self.recurrence:
+        if self.recurrence > 0 and self.num_steps % self.recurrence:  # <= 0: check_ranges reports it
             raise ValueError("num_steps must be a multiple of recurrence")
 
 

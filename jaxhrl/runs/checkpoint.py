@@ -1,11 +1,56 @@
-"""Orbax checkpoints of a train state plus host-side JSON (loop counters, config)."""
+"""Orbax checkpoints of a train state plus host-side JSON (loop counters, config).
+
+A checkpoint that cannot be read (cut short, half deleted, edited) raises on restore;
+`Checkpointer.restore_params` and the run scaffold then use the newest one that can, with a
+warning, and `CheckpointError` says that none can.
+"""
 
 from __future__ import annotations
 
+import logging
 import pathlib
+import shutil
+import sys
 
 import jax
 import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """No checkpoint of a folder can be read: one line for the user."""
+
+
+class _DamageNoise(logging.Filter):
+    """Orbax's own log lines about a damaged checkpoint's metadata (some from its background
+    threads): the restore's failure is reported, once, by whoever tries it."""
+
+    PREFIXES = ("Failed to json parse Metadata file", "Failed to read Metadata file",
+                "Metadata file does not exist")
+
+    def filter(self, record) -> bool:
+        return not (isinstance(record.msg, str) and record.msg.startswith(self.PREFIXES))
+
+
+def _quiet_unraisable(hook):
+    def quiet(unraisable):
+        # After a failed read, tensorstore completes the other reads of the same restore on its
+        # own threads and hands them to the asyncio loop orbax has already closed: harmless, but
+        # each prints a traceback. Only those are dropped.
+        if isinstance(unraisable.exc_value, RuntimeError) and "Event loop is closed" in str(unraisable.exc_value):
+            return
+        hook(unraisable)
+
+    return quiet
+
+
+logging.getLogger("absl").addFilter(_DamageNoise())
+sys.unraisablehook = _quiet_unraisable(sys.unraisablehook)
+
+
+def describe(err: Exception) -> str:
+    """A one-line reason for an unreadable checkpoint or file."""
+    text = str(err).splitlines()[0] if str(err) else ""
+    return f"{type(err).__name__}: {text[:160]}" if text else type(err).__name__
 
 
 def _items(state) -> dict:
@@ -20,10 +65,13 @@ class Checkpointer:
     """``<dir>/<step>/{state,host}``; saving is synchronous so a kill never leaves half a step."""
 
     def __init__(self, directory, max_to_keep: int = 3):
+        # cleanup_tmp_directories: a save cut short by a kill leaves a temporary folder; drop it.
         options = ocp.CheckpointManagerOptions(
-            max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
+            max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False,
+            cleanup_tmp_directories=True,
         )
-        self._manager = ocp.CheckpointManager(pathlib.Path(directory).absolute(), options=options)
+        self.directory = pathlib.Path(directory).absolute()
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, step: int, state, host: dict) -> None:
         items = _items(state)
@@ -48,12 +96,37 @@ class Checkpointer:
         return like.replace(**out.state), dict(out.host)
 
     def restore_params(self, step=None):
-        """Only the parameters of a checkpoint, as saved (no train state or optimiser needed)."""
-        step = self._manager.latest_step() if step is None else step
-        if step is None:
-            raise FileNotFoundError("no checkpoint to restore")
-        out = self._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
-        return out.state["params"]
+        """Only the parameters of a checkpoint, as saved (no train state or optimiser needed).
+        Without ``step``: the newest checkpoint that can be read (a warning names any newer one
+        that cannot); CheckpointError if none can, FileNotFoundError if there is none."""
+        steps = [step] if step is not None else self.all_steps()[::-1]
+        if not steps:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        reasons = []
+        for s in steps:
+            try:
+                out = self._manager.restore(s, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
+                params = out.state["params"]
+            except Exception as err:  # noqa: BLE001 - any damage: try the next older checkpoint
+                reasons.append(f"checkpoint {self.directory / str(s)} is unreadable ({describe(err)})")
+                continue
+            for reason in reasons:
+                print(f"warning: {reason}; using checkpoint {s}", file=sys.stderr)
+            return params
+        raise CheckpointError(reasons[0] if len(reasons) == 1 else
+                              f"no checkpoint in {self.directory} can be read (newest: {reasons[0]})")
+
+    def set_aside(self, step: int, folder) -> pathlib.Path:
+        """Move checkpoint ``step`` into ``folder`` (out of the way of later saves: orbax skips a save
+        at or below an existing step) and forget it."""
+        folder = pathlib.Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        dest = folder / f"checkpoint-{step}"
+        if dest.exists():
+            shutil.rmtree(dest)
+        shutil.move(str(self.directory / str(step)), dest)
+        self._manager.reload()
+        return dest
 
     def close(self) -> None:
         self._manager.close()

@@ -7,6 +7,8 @@ import contextlib
 import io
 import pathlib
 import re
+import shutil
+import sqlite3
 import sys
 import tempfile
 
@@ -25,11 +27,12 @@ def fail(message: str):
 
 
 def parse(cls, args=None, description=None):
-    """``tyro.cli(cls)``, but a parse error becomes one line on stderr and exit code 2."""
+    """``tyro.cli(cls)``, but a parse error, or a number outside its range (`config.check_ranges`),
+    becomes one line on stderr and exit code 2."""
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):
-            return tyro.cli(cls, args=args, description=description)
+            cfg = tyro.cli(cls, args=args, description=description)
     except SystemExit as exit_:
         if exit_.code in (0, None):
             raise
@@ -43,6 +46,11 @@ def parse(cls, args=None, description=None):
         if not message:
             fail("invalid arguments (see --help)")
         fail(f"{message[0]}: {' '.join(message[1:])}".rstrip(": "))
+    try:
+        run_config.check_ranges(cfg)
+    except run_config.ConfigError as err:
+        fail(str(err))
+    return cfg
 
 
 def ensure_writable_dir(path) -> list[pathlib.Path]:
@@ -65,6 +73,41 @@ def ensure_writable_dir(path) -> list[pathlib.Path]:
     return created
 
 
+# What a trainer writes into its run folder before its first checkpoint (a label cache is kept:
+# its labels were paid for, and it does not make the folder hold a run).
+RUN_FILES = ("config.json", "config.json.tmp", "metrics.jsonl", "metrics.jsonl.tmp", "tensorboard",
+             "checkpoints", "replay")
+
+
+def run_trainer(train, cfg, label_file: str | None = None) -> dict:
+    """``train(cfg)``, for a program: a run folder that cannot be resumed (no readable checkpoint,
+    damaged config.json) or a damaged ``label_file`` in it is one line on stderr and exit 2; and a
+    run that fails before its first checkpoint (e.g. a model that cannot be loaded) takes what it
+    wrote with it, so the next run of the command is not told the folder already holds a run."""
+    from jaxhrl.runs.checkpoint import CheckpointError
+    from jaxhrl.runs.scaffold import RunError
+
+    run_dir = pathlib.Path(cfg.run_dir)
+    try:
+        return train(cfg)
+    except BaseException as err:
+        checkpoints = run_dir / "checkpoints"
+        if not (checkpoints.is_dir() and any(checkpoints.iterdir())):
+            for name in RUN_FILES:
+                path = run_dir / name
+                if path.is_dir():
+                    shutil.rmtree(path, ignore_errors=True)
+                elif path.exists():
+                    path.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                run_dir.rmdir()  # only when empty
+        if isinstance(err, (RunError, CheckpointError, run_config.ConfigError)):
+            fail(str(err))
+        if isinstance(err, sqlite3.DatabaseError) and label_file is not None:
+            fail(f"{run_dir / label_file} is damaged ({err}); move it aside to start a new label cache")
+        raise
+
+
 def resume_or_new(cfg):
     """The config a trainer runs with: the saved one with ``--resume`` (`config.resumed`), else
     ``cfg``, refusing a run folder that already holds a run."""
@@ -78,6 +121,25 @@ def resume_or_new(cfg):
     if not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()):
         raise UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
     return cfg
+
+
+def check_ranges(cfg) -> None:
+    """`config.check_ranges` as a UsageError: every number of ``cfg`` in its range."""
+    try:
+        run_config.check_ranges(cfg)
+    except run_config.ConfigError as err:
+        raise UsageError(str(err)) from None
+
+
+def load_run(load, *args):
+    """``load(*args)`` (a run's config and newest readable checkpoint, for evaluation): a folder
+    with no checkpoint, a damaged config.json or no readable checkpoint is one line, exit 2."""
+    from jaxhrl.runs.checkpoint import CheckpointError
+
+    try:
+        return load(*args)
+    except (FileNotFoundError, run_config.ConfigError, CheckpointError) as err:
+        fail(str(err))
 
 
 def check_eval_args(run_dir, episodes: int, env: str | None, kind: str) -> None:

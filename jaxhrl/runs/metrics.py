@@ -6,6 +6,7 @@ import json
 import math
 import pathlib
 import sys
+import time
 
 from tensorboardX import SummaryWriter
 
@@ -48,16 +49,27 @@ class MetricsWriter:
             tmp.write_text("".join(json.dumps(ln) + "\n" for ln in lines))
             tmp.replace(self.path)
         self._file = self.path.open("a")
-        # purge_step: TensorBoard hides events of earlier files from this step on (no repeated steps).
-        purge = None if resume_frames is None else resume_frames + 1
-        self._tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge)
+        # purge_step: TensorBoard hides events of earlier files from this step on (no repeated
+        # steps). The resumed step's own scalars are purged too and logged again from its line:
+        # a kill between checkpoint and log may have left them unwritten.
+        purge = None if resume_frames is None else resume_frames + (resume_line is None)
+        # Event files are named by the second they were opened in; the suffix (nanoseconds of that
+        # second) keeps a writer opened within the same second from overwriting the last one,
+        # and keeps their names in the order TensorBoard reads them.
+        self._tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge,
+                                 filename_suffix=f".{time.time_ns() % 10**9:09d}")
+        if resume_line is not None:
+            self._scalars(finite(resume_line))
 
     def write(self, metrics: dict) -> None:
         metrics = finite(metrics)
         self._file.write(json.dumps(metrics) + "\n")
         self._file.flush()
+        self._scalars(metrics)
+
+    def _scalars(self, metrics: dict) -> None:
         for name, value in metrics.items():
-            if name != "frames" and isinstance(value, (int, float)):
+            if name != "frames" and isinstance(value, (int, float)) and not isinstance(value, bool):
                 self._tb.add_scalar(name, value, metrics["frames"])
         self._tb.flush()
 

@@ -52,11 +52,15 @@ class BotExpert:
     taken at the previous step.
     """
 
-    def __init__(self, envs, seed: int, time_limit_s: float = 0.5, max_failures: int = 2, cache=None):
+    def __init__(self, envs, seed: int, time_limit_s: float = 0.5, max_failures: int = 2, cache=None,
+                 knows_region: bool = False):
         """``cache``: the VecEnv's `fast_obs.GridCache`, if any: the bots then take what the agent
-        sees from it (the same cells; a third of the bot's time was its own gen_obs_grid)."""
+        sees from it (the same cells; a third of the bot's time was its own gen_obs_grid).
+        ``knows_region``: every bot starts knowing the whole region reachable without passing a
+        locked door (for a policy that sees the full grid: nothing is left to explore)."""
         n = len(envs)
         self.envs, self.time_limit_s, self.max_failures = envs, time_limit_s, max_failures
+        self.knows_region = knows_region
         self.cache = cache
         self.fraction = 1.0
         self.rng = np.random.default_rng(seed)
@@ -84,7 +88,7 @@ class BotExpert:
         try:
             with time_limit(self.time_limit_s):
                 if self.bots[i] is None:
-                    self.bots[i] = make_bot(env, knows_region=self.failures[i] > 0)
+                    self.bots[i] = make_bot(env, knows_region=self.knows_region or self.failures[i] > 0)
                     if self.cache is not None:
                         self.bots[i]._process_obs = functools.partial(self._mark_seen, self.bots[i], i)
                 return int(self.bots[i].replan(taken))

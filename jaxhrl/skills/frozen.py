@@ -33,6 +33,7 @@ class SkillSet:
     params: dict  # stacked: every leaf has a leading axis of 4 (grammar.SKILLS order)
     net: NetworkConfig
     view: int
+    obs: str  # "view" (the egocentric partial view) or "full" (the whole grid), as the skills trained
     act: callable  # (params, carry, image, choice, reset, key, greedy) -> (action, carry, key)
 
     def initial_carry(self, n: int):
@@ -73,8 +74,8 @@ def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
     if missing:
         raise FileNotFoundError(f"no skill run folder for {', '.join(missing)} under {str(skills_dir)!r}")
     configs = [read_config(skills_dir / s) for s in grammar.SKILLS]
-    if len({(network_config(cfg), cfg.view) for cfg in configs}) != 1:
-        raise ValueError("the four skills must share one network configuration and view size")
+    if len({(network_config(cfg), cfg.view, cfg.obs) for cfg in configs}) != 1:
+        raise ValueError("the four skills must share one network configuration, view size and observation")
     params = []
     for skill in grammar.SKILLS:
         checkpointer = Checkpointer(skills_dir / skill / "checkpoints")
@@ -83,4 +84,4 @@ def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
     # numpy, then one transfer: an eager jnp.stack per leaf compiles a kernel per leaf shape.
     stacked = jax.device_put(jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *params))
     net = network_config(configs[0])
-    return SkillSet(stacked, net, configs[0].view, make_skill_act(ActorCritic(net)))
+    return SkillSet(stacked, net, configs[0].view, configs[0].obs, make_skill_act(ActorCritic(net)))

@@ -84,7 +84,7 @@ def train(cfg: PolicyTrainConfig) -> dict:
         if imitating:
             expert = BotExpert(vec.envs, seed=cfg.seed * 100_003 + updates,
                                time_limit_s=cfg.imitation.bot_time_limit,
-                               cache=vec.cache if cfg.obs == "view" else None)
+                               cache=vec.cache if cfg.obs == "view" else None, knows_region=cfg.obs == "full")
             expert.fraction = cfg.imitation.expert_fraction(frames)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
                                      cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates), expert)

@@ -176,6 +176,7 @@ class HumanBackend:
     0..47, or a JSON answer; anything else is refused with the reason and asked again."""
 
     name = "human"
+    unbounded = True  # the label cache sets no deadline on a person
 
     def __init__(self, render_dir: str | None = None, stdin=None, stdout=None):
         self.render_dir = render_dir
@@ -219,8 +220,10 @@ class HumanBackend:
 
 
 def make_backend(kind: str, **options):
-    """``embedded`` | ``openai`` | ``human`` -> a backend; options go to its constructor."""
-    makers = {"embedded": EmbeddedBackend, "openai": OpenAIBackend, "human": HumanBackend}
+    """``embedded`` (grammar sampling) | ``score`` (embedded, candidate scoring) | ``openai`` | ``human`` -> a backend; options go to its constructor."""
+    from jaxhrl.teachers.scoring import ScoringBackend
+
+    makers = {"embedded": EmbeddedBackend, "score": ScoringBackend, "openai": OpenAIBackend, "human": HumanBackend}
     if kind not in makers:
         raise ValueError(f"unknown teacher backend {kind!r}; choose one of {', '.join(makers)}")
     return makers[kind](**options)

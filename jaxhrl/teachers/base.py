@@ -45,15 +45,16 @@ def lookup_in(table: dict[int, int], keys: np.ndarray) -> tuple[np.ndarray, np.n
     return labels, labels >= 0
 
 
-def make_teacher(kind: str, llm: LLMConfig, run_dir: pathlib.Path):
-    """The teacher ``kind``: None, the bot oracle, or the LLM (or a human, through the same label
+def make_teacher(kind: str, llm: LLMConfig, run_dir: pathlib.Path, bot_accuracy: float = 1.0, seed: int = 0):
+    """The teacher ``kind``: None, the bot oracle (right with probability ``bot_accuracy``,
+    otherwise a random goal seeded by ``seed``), or the LLM (or a human, through the same label
     cache) with its labels in ``run_dir``."""
     if kind == "none":
         return None
     if kind == "bot":
         from jaxhrl.teachers.bot import BotTeacher
 
-        return BotTeacher()
+        return BotTeacher(accuracy=bot_accuracy, seed=seed)
     from jaxhrl.teachers.cache import make_llm_teacher
 
     if kind == "human":

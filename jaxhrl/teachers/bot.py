@@ -134,14 +134,33 @@ def state_key(env) -> int:
 
 class BotTeacher:
     """The oracle behind the `jaxhrl.teacher.Teacher` interface: labels are computed at once, in
-    the caller's thread (milliseconds; the bot's guard needs the main thread's SIGALRM)."""
+    the caller's thread (milliseconds; the bot's guard needs the main thread's SIGALRM).
+
+    ``accuracy`` p < 1 makes a teacher of known quality: with probability p a state's label is
+    the oracle's, otherwise a uniformly random goal naming an object or door on the grid (the
+    oracle's own included). The draw is a function of (seed, state key) alone, so a run repeats
+    whatever order states arrive in, and a state asked twice gets the same label."""
 
     name = "bot"
 
-    def __init__(self, time_limit_s: float = BOT_TIME_LIMIT):
-        self.time_limit_s = time_limit_s
+    def __init__(self, time_limit_s: float = BOT_TIME_LIMIT, accuracy: float = 1.0, seed: int = 0):
+        if not 0.0 <= accuracy <= 1.0:
+            raise ValueError(f"bot accuracy must be in [0, 1], got {accuracy}")
+        self.time_limit_s, self.accuracy, self.seed = time_limit_s, accuracy, seed
         self._labels: dict[int, int] = {}
-        self._counts = {"queries": 0, "hits": 0, "no_answer": 0}
+        self._counts = {"queries": 0, "hits": 0, "no_answer": 0, "random": 0}
+
+    def _noisy(self, env, key: int, choice: int | None) -> int | None:
+        if choice is None or self.accuracy >= 1.0:
+            return choice
+        rng = np.random.default_rng([self.seed, key & (2**63 - 1)])
+        if rng.random() < self.accuracy:
+            return choice
+        from jaxhrl.teachers.prompt import present_choices
+
+        self._counts["random"] += 1
+        legal = present_choices(env) or list(range(grammar.NUM_CHOICES))
+        return int(rng.choice(legal))
 
     def observe(self, env, query: bool = True) -> int:
         key = state_key(env)
@@ -149,7 +168,7 @@ class BotTeacher:
             self._counts["hits"] += 1
         elif query:
             self._counts["queries"] += 1
-            choice = bot_choice(env, self.time_limit_s)
+            choice = self._noisy(env, key, bot_choice(env, self.time_limit_s))
             self._counts["no_answer"] += choice is None
             self._labels[key] = -1 if choice is None else choice
         return key
@@ -158,7 +177,8 @@ class BotTeacher:
         return lookup_in(self._labels, keys)
 
     def ask(self, env, timeout: float | None = None) -> int | None:
-        return bot_choice(env, self.time_limit_s if timeout is None else timeout)
+        choice = bot_choice(env, self.time_limit_s if timeout is None else timeout)
+        return self._noisy(env, state_key(env), choice)
 
     def stats(self) -> dict[str, float]:
         return {f"teacher/{k}": float(v) for k, v in self._counts.items()} | {

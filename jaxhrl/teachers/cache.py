@@ -18,6 +18,7 @@ persistent label cache.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import hashlib
 import os
@@ -53,11 +54,19 @@ class LLMConfig:
     """How the server is made to answer one of the 48 goals: json_schema (OpenAI, vLLM),
     json_object_schema or grammar (llama.cpp's server), none. Answers are always validated here."""
     compact: bool = True
-    """Compact state text (fewer prompt tokens, faster labels)."""
+    """Compact state text (fewer prompt tokens, faster labels); with --llm.state rooms."""
+    state: Literal["areas", "rooms"] = "areas"
+    """State text: areas (what the agent can reach, what each locked door or blocking object keeps
+    it from; no positions) or rooms (every room's doors and objects, the agent's position)."""
+    decode: Literal["score", "grammar"] = "score"
+    """Embedded model: score (rank the candidate goals by log-likelihood after one prompt
+    evaluation) or grammar (sample an answer under the 48-answer grammar)."""
+    candidates: Literal["achievable", "present", "all"] = "achievable"
+    """Goals the score decoder ranks: achievable from the state, naming an object on the grid, or all 48."""
     threads: int = 1
     """llama.cpp threads of the embedded model (1: it shares the two cores with training)."""
     timeout: float = 60.0
-    """Seconds per request before it counts as timed out."""
+    """Seconds a whole request may take before it counts as timed out (and its worker is replaced)."""
     workers: int = 1
     """Concurrent requests (1 for the embedded model: it serialises anyway; more for a server)."""
     queue_size: int = 1024
@@ -128,14 +137,15 @@ class _Breaker:
 
 
 class _Job:
-    __slots__ = ("key", "state", "mission", "system", "user")
+    __slots__ = ("key", "state", "mission", "system", "user", "present", "candidates")
 
-    def __init__(self, key, state, mission, system, user):
+    def __init__(self, key, state, mission, system, user, present=None, candidates=None):
         self.key, self.state, self.mission, self.system, self.user = key, state, mission, system, user
+        self.present, self.candidates = present, candidates  # choice lists; None: not checked
 
 
 _COUNTERS = ("hits", "misses", "queued", "dropped", "dropped_breaker", "requests", "errors", "timeouts",
-             "rate_limited", "invalid", "labels", "failed")
+             "rate_limited", "invalid", "absent", "stuck", "labels", "failed")
 
 
 class LLMTeacher:
@@ -144,10 +154,15 @@ class LLMTeacher:
     def __init__(self, backend, label_path: str, config: LLMConfig = LLMConfig()):
         self.backend, self.config = backend, config
         self.name = f"llm({backend.name})"
-        self._system = prompt.system_prompt(config.compact)
+        areas = config.state == "areas"
+        self._system = prompt.areas_system_prompt() if areas else prompt.system_prompt(config.compact)
+        self._scores = getattr(backend, "scores_choices", False)
         prompt_id = hashlib.sha256(self._system.encode()).hexdigest()[:12]
         identity = getattr(backend, "identity", backend.name)
-        self.store = LabelStore(label_path, f"{identity}|compact={config.compact}|prompt={prompt_id}")
+        view = "areas" if areas else f"compact={config.compact}"
+        if self._scores:
+            view += f"|candidates={config.candidates}"
+        self.store = LabelStore(label_path, f"{identity}|{view}|prompt={prompt_id}")
         self._labels = self.store.load()  # key -> choice (-1: answered, but not a valid choice)
         self.reused = len(self._labels)
         self._pending: set[int] = set()
@@ -167,9 +182,19 @@ class LLMTeacher:
 
     # ------------------------------------------------------------- Teacher
 
+    def _state(self, env) -> str:
+        if self.config.state == "areas":
+            return prompt.areas_text(env)
+        return prompt.state_text(env, self.config.compact)
+
+    def _job(self, env, key, state) -> _Job:
+        candidates = prompt.candidate_choices(env, self.config.candidates) if self._scores else None
+        user = (prompt.areas_user_prompt if self.config.state == "areas" else prompt.user_prompt)(state, env.mission)
+        return _Job(key, state, env.mission, self._system, user, prompt.present_choices(env), candidates)
+
     def observe(self, env, query: bool = True) -> int:
         env = env.unwrapped
-        state, mission = prompt.state_text(env, self.config.compact), env.mission
+        state, mission = self._state(env), env.mission
         key = prompt.key_of(state, mission)
         with self._lock:
             if key in self._labels:
@@ -182,7 +207,7 @@ class LLMTeacher:
                 self._count["dropped_breaker"] += 1
                 return key
             try:
-                self._queue.put_nowait(_Job(key, state, mission, self._system, prompt.user_prompt(state, mission)))
+                self._queue.put_nowait(self._job(env, key, state))
             except queue.Full:
                 self._count["dropped"] += 1
                 return key
@@ -199,7 +224,7 @@ class LLMTeacher:
         env = env.unwrapped
         if hasattr(self.backend, "show"):
             self.backend.show(env)  # the human backend saves a picture
-        state, mission = prompt.state_text(env, self.config.compact), env.mission
+        state, mission = self._state(env), env.mission
         key = prompt.key_of(state, mission)
         with self._lock:
             if key in self._labels:
@@ -208,7 +233,7 @@ class LLMTeacher:
                 return choice if choice >= 0 else None
             self._count["misses"] += 1
         deadline = None if timeout is None else time.monotonic() + timeout
-        choice = self._label(_Job(key, state, mission, self._system, prompt.user_prompt(state, mission)), deadline)
+        choice = self._label(self._job(env, key, state), deadline)
         return choice if choice is not None and choice >= 0 else None
 
     def stats(self) -> dict[str, float]:
@@ -224,6 +249,18 @@ class LLMTeacher:
                 breaker_open=float(self._breaker.is_open()), breaker_trips=float(self._breaker.trips))
         return {f"teacher/{k}": v for k, v in out.items()}  # the log namespace BotTeacher uses too
 
+    def wait(self, key: int, timeout: float | None = None) -> bool:
+        """Block until ``key`` is no longer pending (labelled, invalid or failed); True if so.
+        The training loop's bounded-lag mode uses it; by default nothing waits."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._idle:
+            while key in self._pending:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return False
+                self._idle.wait(left)
+        return True
+
     def drain(self, timeout: float | None = None) -> bool:
         """Wait until nothing is queued or in flight (tests, benchmarks, shutdown); True if so."""
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -236,11 +273,12 @@ class LLMTeacher:
         return True
 
     def close(self) -> None:
-        self._stop.set()  # workers stop between requests; a request in flight runs to its timeout
+        self._stop.set()  # workers abandon a request in flight (its daemon thread dies with the process)
         for t in self._threads:
-            t.join(timeout=self.config.timeout + 1)
+            t.join(timeout=2.0)
         self.store.close()
-        self.backend.close()
+        with contextlib.suppress(Exception):  # a backend still serving an abandoned request
+            self.backend.close()
 
     # ------------------------------------------------------------- workers
 
@@ -274,7 +312,7 @@ class LLMTeacher:
                 self._count["requests"] += 1
             delay = cfg.backoff * 2 ** attempt
             try:
-                done = self.backend.complete(job.system, job.user, timeout=timeout)
+                done = self._request(job, timeout)
             except RateLimited as e:
                 failure, delay = "rate_limited", e.retry_after if e.retry_after is not None else delay
             except BackendTimeout:
@@ -295,8 +333,43 @@ class LLMTeacher:
             self._count["failed"] += 1
         return None
 
+    def _request(self, job: _Job, timeout: float):
+        """``backend.complete`` in its own daemon thread under a deadline for the whole request.
+        A client's own timeout restarts with every byte received, so a server that trickles its
+        answer would hold a worker forever; past the deadline (or at close) the request is
+        abandoned, counted as stuck, and this worker goes on with a fresh thread next time."""
+        box: dict = {}
+        finished = threading.Event()
+        options = {"choices": job.candidates} if self._scores else {}
+        if getattr(self.backend, "unbounded", False):  # a person answers: no deadline
+            return self.backend.complete(job.system, job.user, timeout=timeout, **options)
+
+        def call():
+            try:
+                box["done"] = self.backend.complete(job.system, job.user, timeout=timeout, **options)
+            except BaseException as e:  # noqa: BLE001  handed to the waiting worker
+                box["error"] = e
+            finally:
+                finished.set()
+
+        threading.Thread(target=call, name="llm-request", daemon=True).start()
+        deadline = time.monotonic() + timeout
+        while not finished.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
+            if self._stop.is_set() or time.monotonic() >= deadline:
+                with self._lock:
+                    self._count["stuck"] += 1
+                raise BackendTimeout(f"no whole answer within {timeout:.1f} s")
+        if "error" in box:
+            raise box["error"]
+        return box["done"]
+
     def _store(self, job: _Job, done) -> int:
         choice = prompt.parse_answer(done.text)
+        if choice is not None and job.present is not None and choice not in job.present:
+            # One of the 48 but naming nothing on the grid: no skill can achieve it.
+            with self._lock:
+                self._count["absent"] += 1
+            choice = None
         label = -1 if choice is None else choice
         self.store.put(job.key, label, done.text, job.state, job.mission, done.seconds)
         with self._lock:
@@ -313,11 +386,14 @@ def make_llm_teacher(run_dir: str, backend: str = "embedded", config: LLMConfig 
                      label_path: str | None = None, **backend_options) -> LLMTeacher:
     """The LLM teacher of a run: labels in ``run_dir/llm_labels.sqlite`` (or ``label_path``).
 
-    ``backend``: ``embedded`` (options: model_path, n_threads, max_tokens), ``openai`` (base_url,
+    ``backend``: ``embedded`` (options: model_path, n_threads, max_tokens; ``config.decode``
+    picks scoring or grammar sampling), ``openai`` (base_url,
     model, structured, api_key_env, max_tokens; the request timeout is ``config.timeout``) or
     ``human`` (render_dir)."""
     if backend == "openai":
         backend_options.setdefault("timeout", config.timeout)
+    if backend == "embedded" and config.decode == "score":
+        backend = "score"
     os.makedirs(run_dir, exist_ok=True)
     return LLMTeacher(make_backend(backend, **backend_options), label_path or os.path.join(run_dir, DB_NAME),
                       config)

@@ -22,8 +22,8 @@ def test_llm_teacher_trains_without_waiting_and_evaluation_never_asks_it(tmp_pat
     teachers, evaluations = [], []
     make_teacher = planner_training.make_teacher
 
-    def recording_make_teacher(kind, llm, run_dir):
-        teachers.append(make_teacher(kind, llm, run_dir))
+    def recording_make_teacher(kind, llm, run_dir, **options):
+        teachers.append(make_teacher(kind, llm, run_dir, **options))
         return teachers[-1]
 
     real_evaluate = planner_training.evaluate_planner

@@ -32,7 +32,7 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
         assert key in lines[-1], key
     assert lines[-1]["teacher/blocked_s"] < 60 and lines[-1]["planner/grad_steps"] > 0
     assert any((run_dir / "tensorboard").glob("events.out.tfevents.*"))
-    assert [p.name for p in (run_dir / "replay").iterdir()] == ["512.npz"]  # the newest checkpoint's
+    assert sorted(p.name for p in (run_dir / "replay").iterdir()) == ["256.npz", "512.npz"]  # one per checkpoint
     assert sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == [256, 512]
 
     out = run("planner.py", *TINY, "--frames", "768", "--run-dir", str(run_dir), "--resume")

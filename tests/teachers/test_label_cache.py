@@ -33,7 +33,7 @@ class ScriptedBackend:
             if isinstance(step, BaseException):
                 raise step
             return Completion(step, 10, 0.01)
-        mission = user.rsplit("Your mission is: ", 1)[1].rstrip(".")
+        mission = user.rsplit("Your mission is: ", 1)[1].split("\n")[0].rstrip(".")
         return Completion(prompt.answer_text(grammar.parse(mission)), 10, 0.01)
 
     def close(self):
@@ -80,7 +80,8 @@ def test_observe_never_waits_for_the_backend(teacher_factory):
     labels, has = teacher.lookup(np.array(keys))
     assert has.all()
     assert [grammar.CHOICES[i].text for i in labels] == [env.mission for env in envs]
-    assert stats_of(teacher)["labels"] == 40 and stats_of(teacher)["misses"] == 40
+    # States the areas text cannot tell apart share a key: one label each.
+    assert stats_of(teacher)["labels"] == len(set(keys)) and stats_of(teacher)["misses"] == 40
 
 
 def test_identical_states_are_asked_once(teacher_factory):
@@ -130,9 +131,10 @@ def test_labels_persist_across_a_reopen_and_are_committed_one_by_one(teacher_fac
 
 
 def test_another_teacher_identity_is_refused(tmp_path):
-    LLMTeacher(ScriptedBackend(), str(tmp_path / "l.sqlite"), LLMConfig(compact=True)).close()
-    with pytest.raises(ValueError, match="labels of another teacher"):
-        LLMTeacher(ScriptedBackend(), str(tmp_path / "l.sqlite"), LLMConfig(compact=False))
+    LLMTeacher(ScriptedBackend(), str(tmp_path / "l.sqlite"), LLMConfig(state="rooms", compact=True)).close()
+    for other in (LLMConfig(state="rooms", compact=False), LLMConfig(state="areas")):
+        with pytest.raises(ValueError, match="labels of another teacher"):
+            LLMTeacher(ScriptedBackend(), str(tmp_path / "l.sqlite"), other)
 
 
 def test_full_queue_drops_and_counts(teacher_factory):

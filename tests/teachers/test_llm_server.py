@@ -39,10 +39,12 @@ class FaultServer:
     """An OpenAI chat-completions endpoint on loopback that misbehaves on demand: each request
     takes the next mode from ``script`` (then ``ok``), one of ok (the mission as the goal),
     garbage, illegal (valid JSON, a goal outside the 48), 429, 500, slow (longer than the
-    client's timeout)."""
+    client's timeout), absent (one of the 48 naming ``absent_goal``), article (the mission with
+    "a" for "the"), trickle (a valid answer, one byte per ``trickle_seconds``, until ``stop``)."""
 
     def __init__(self):
         self.script, self.requests, self.headers, self.slow_seconds = [], [], [], 1.5
+        self.absent_goal, self.trickle_seconds, self.stop = "go to the red ball", 0.5, threading.Event()
         outer = self
 
         class Handler(http.server.BaseHTTPRequestHandler):
@@ -65,9 +67,11 @@ class FaultServer:
                 if mode == "slow":
                     time.sleep(outer.slow_seconds)
                 user = body["messages"][-1]["content"]
-                mission = user.rsplit("Your mission is: ", 1)[1].rstrip(".")
+                mission = user.rsplit("Your mission is: ", 1)[1].split("\n")[0].rstrip(".")
                 content = {"ok": json.dumps({"goal": mission}), "garbage": "I think you should go left!",
-                           "illegal": json.dumps({"goal": "fly to the moon", "skill": 0})}.get(mode, mission)
+                           "illegal": json.dumps({"goal": "fly to the moon", "skill": 0}),
+                           "absent": json.dumps({"goal": outer.absent_goal}),
+                           "article": json.dumps({"goal": mission.replace(" the ", " a ")})}.get(mode, mission)
                 data = json.dumps({
                     "id": "x", "object": "chat.completion", "created": 0, "model": body["model"],
                     "choices": [{"index": 0, "finish_reason": "stop",
@@ -78,7 +82,14 @@ class FaultServer:
                 self.send_header("Content-Length", str(len(data)))
                 self.end_headers()
                 with contextlib.suppress(BrokenPipeError, ConnectionResetError):
-                    self.wfile.write(data)
+                    if mode != "trickle":
+                        self.wfile.write(data)
+                        return
+                    for byte in data:  # every read succeeds, so a per-read timeout never fires
+                        if outer.stop.wait(outer.trickle_seconds):
+                            return
+                        self.wfile.write(bytes([byte]))
+                        self.wfile.flush()
 
         self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.httpd.daemon_threads = True
@@ -87,6 +98,7 @@ class FaultServer:
         self.thread.start()
 
     def kill(self):
+        self.stop.set()
         self.httpd.shutdown()
         self.httpd.server_close()
 
@@ -163,6 +175,47 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
     stats = stats_of(teacher)
     assert stats["errors"] >= 2 and stats["breaker_trips"] >= 1 and stats["dropped_breaker"] >= 1
     assert worst < 0.05
+    teacher.close()
+
+
+def test_a_trickling_server_times_out_on_the_whole_request(fault_server, tmp_path):
+    # One byte every 0.2 s: a client timeout that restarts with each byte would wait ~40 s.
+    fault_server.trickle_seconds = 0.2
+    config = LLMConfig(workers=1, timeout=1.0, retries=0, breaker_failures=100)
+    teacher = make_llm_teacher(str(tmp_path), "openai", config, base_url=fault_server.url, model="m",
+                               structured="none")
+    envs = level_states("BabyAI-GoToObj-v0", [0, 1, 2])
+    fault_server.script = ["trickle"]
+    start = time.monotonic()
+    assert teacher.ask(envs[0], timeout=10) is None
+    assert time.monotonic() - start < 3.0
+    stats = stats_of(teacher)
+    assert stats["stuck"] == 1 and stats["timeouts"] == 1
+    key = teacher.observe(envs[1])  # the worker was not held: the next state is labelled
+    assert teacher.drain(timeout=10) and teacher.lookup(np.array([key]))[1][0]
+    fault_server.script = ["trickle"]
+    teacher.observe(envs[2])
+    time.sleep(0.3)  # that request is in flight
+    start = time.monotonic()
+    teacher.close()
+    assert time.monotonic() - start < 3.0  # a stuck request does not hold up exit
+
+
+def test_an_answer_naming_an_absent_object_is_invalid_and_a_is_the(fault_server, tmp_path):
+    env = level_states("BabyAI-GoToObj-v0", [0])[0]
+    absent = [c for c in range(grammar.NUM_CHOICES) if c not in prompt.present_choices(env)]
+    fault_server.absent_goal = grammar.CHOICES[absent[0]].text
+    teacher = make_llm_teacher(str(tmp_path), "openai", LLMConfig(retries=0), base_url=fault_server.url, model="m",
+                               structured="none")
+    fault_server.script = ["absent"]
+    assert teacher.ask(env, timeout=10) is None
+    stats = stats_of(teacher)
+    assert stats["invalid"] == 1 and stats["absent"] == 1 and stats["labels"] == 0
+    other = level_states("BabyAI-GoToObj-v0", [1])[0]
+    assert " the " in other.mission or " a " in other.mission
+    fault_server.script = ["article"]
+    assert teacher.ask(other, timeout=10) == grammar.parse(other.mission.replace(" a ", " the "))
+    assert stats_of(teacher)["labels"] == 1
     teacher.close()
 
 
@@ -251,11 +304,13 @@ def test_human_backend_re_asks_until_a_valid_goal(tmp_path):
     from jaxhrl.teachers.backends import HumanBackend
 
     out = io.StringIO()
-    backend = HumanBackend(render_dir=str(tmp_path / "pictures"),
-                           stdin=io.StringIO("fly away\n99\nPick up the RED key!\n"), stdout=out)
-    teacher = LLMTeacher(backend, str(tmp_path / "labels.sqlite"), LLMConfig(compact=False, retries=0))
     env = level_states("BabyAI-GoToObj-v0", [0])[0]
-    assert teacher.ask(env) == grammar.index("pickup", "red", "key")
+    goal = env.mission.replace("go to", "pick up").upper()  # an object on the grid
+    backend = HumanBackend(render_dir=str(tmp_path / "pictures"),
+                           stdin=io.StringIO(f"fly away\n99\n{goal}!\n"), stdout=out)
+    teacher = LLMTeacher(backend, str(tmp_path / "labels.sqlite"),
+                         LLMConfig(state="rooms", compact=False, retries=0))
+    assert teacher.ask(env) == grammar.parse(goal)
     assert out.getvalue().count("not one of the 48 goals") == 2 and prompt.state_text(env) in out.getvalue()
     assert (tmp_path / "pictures" / "state-00000.png").stat().st_size > 100
     assert HumanBackend.read_goal("17") == 17 and HumanBackend.read_goal('{"goal": "open the red door"}') == 18

@@ -117,7 +117,7 @@ def test_key_of_is_a_fixed_function():
     ('```json\n{"goal": "unlock the grey door", "skill": 3}\n```', grammar.index("unlock", "grey", "door")),
     ('{"goal": "go to the green ball", "skill": 2}', None),  # skill contradicts the goal
     ('{"goal": "go to the green ball", "skill": true}', None),
-    ('{"goal": "go to a green ball"}', None),
+    ('{"goal": "go to a green ball"}', 1),  # BabyAI's article: the same goal
     ('{"goal": "go to the pink ball"}', None),
     ('{"goal": "open the red box"}', None),
     ("{ skill : 0, goal : 'go to the red box' }", None),  # the paper's example is not JSON

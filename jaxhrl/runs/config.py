@@ -1,0 +1,208 @@
+"""Run configs as JSON (config.json in every run folder) and the one rule for resuming.
+
+Configs are frozen dataclasses, nested; ``to_json`` and ``from_json`` round-trip any of them by
+their type hints (paths, tuples and nested configs included). An unknown or missing key is a
+`ConfigError` naming it, so a damaged config.json is reported, not half-loaded.
+
+`check_ranges` checks every number of a config (nested configs and tuples included) against
+its range before a program writes anything, and again when a saved config is loaded: a number is
+positive unless `RANGES` (or the field's ``metadata["range"]``) says otherwise, and never NaN or
+infinite. A new numeric option is thus checked from the start; one that may be 0 or negative
+needs its entry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import types
+import typing
+from typing import NamedTuple
+
+
+class ConfigError(ValueError):
+    """config.json does not match the config class (bad JSON, unknown or missing keys, bad types)."""
+
+
+class Range(NamedTuple):
+    """``low < x`` (``low <= x`` with ``closed_low``) and ``x < high`` (or ``<=``); None: unbounded."""
+
+    low: float | None = 0
+    high: float | None = None
+    closed_low: bool = False
+    closed_high: bool = True
+
+    def __contains__(self, x) -> bool:
+        if not math.isfinite(x):
+            return False
+        if self.low is not None and (x < self.low or (x == self.low and not self.closed_low)):
+            return False
+        return self.high is None or x < self.high or (x == self.high and self.closed_high)
+
+    def describe(self) -> str:
+        if self.high is None:
+            if self.low is None:
+                return "a finite number"
+            if self.low == 0 and not self.closed_low:
+                return "positive"
+            return f"{'>=' if self.closed_low else '>'} {self.low}"
+        lo = "(-inf" if self.low is None else f"{'[' if self.closed_low else '('}{self.low}"
+        return f"in {lo}, {self.high}{']' if self.closed_high else ')'}"
+
+
+POSITIVE = Range()
+NON_NEGATIVE = Range(0, None, True)
+FRACTION = Range(0, 1, True, True)  # [0, 1]
+ANY = Range(None, None)
+# Numbers that may be 0, negative or are bounded above, by field name or "Class.field" (the
+# class wins); every other number must be positive.
+RANGES: dict[str, Range] = {
+    "seed": Range(0, 2**31 - 1, True),
+    "seeds": Range(0, 2**31 - 1, True),
+    "gamma": Range(0, 1),  # (0, 1]
+    "gae_lambda": FRACTION,
+    "entropy_coef": NON_NEGATIVE,
+    "value_coef": NON_NEGATIVE,
+    "pickup_bias": ANY,
+    "id_embed": NON_NEGATIVE,  # 0: one-hot ids
+    "ImitationConfig.frames": NON_NEGATIVE,  # 0: no imitation
+    "expert_start": FRACTION,
+    "expert_end": FRACTION,
+    "rmsprop_decay": Range(0, 1, True, False),
+    "t_up": FRACTION,
+    "t_down": FRACTION,
+    "bonus": NON_NEGATIVE,
+    "bonus_anneal_frames": NON_NEGATIVE,  # 0: no annealing
+    "target_period": NON_NEGATIVE,  # 0: Polyak averaging instead
+    "target_tau": Range(0, 1),
+    "eps_start": FRACTION,
+    "eps_end": FRACTION,
+    "eps_fraction": FRACTION,
+    "retries": NON_NEGATIVE,
+    "backoff": NON_NEGATIVE,
+    "max_delay": NON_NEGATIVE,
+    "breaker_cooldown": NON_NEGATIVE,
+    "label_lag_frames": Range(-1, None, True),  # -1: never wait for a label
+    "label_lag_s": Range(-1, None, True),
+    "bot_accuracy": FRACTION,
+}
+
+
+def range_of(cls, field: dataclasses.Field) -> Range:
+    if "range" in field.metadata:
+        return field.metadata["range"]
+    return RANGES.get(f"{cls.__name__}.{field.name}", RANGES.get(field.name, POSITIVE))
+
+
+def check_ranges(cfg, prefix: str = "--", sep: str = "-") -> None:
+    """Raise ConfigError naming the first number of ``cfg`` outside its range, as an option
+    (``--dqn.batch-size must be positive, got 0``); ``prefix="", sep="_"`` names JSON keys."""
+
+    def walk(obj, path):
+        for f in dataclasses.fields(obj):
+            value, name = getattr(obj, f.name), f"{path}{f.name.replace('_', sep)}"
+            if dataclasses.is_dataclass(value):
+                walk(value, f"{name}.")
+                continue
+            values = value if isinstance(value, (tuple, list)) else (value,)
+            for v in values:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    continue
+                allowed = range_of(type(obj), f)
+                if v not in allowed:
+                    raise ConfigError(f"{prefix}{name} must be {allowed.describe()}, got {value}")
+
+    walk(cfg, "")
+
+
+def to_json(cfg) -> dict:
+    """A JSON-ready dict of a (nested) config dataclass: paths as strings, tuples as lists."""
+
+    def convert(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: convert(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, pathlib.PurePath):
+            return str(value)
+        if isinstance(value, (tuple, list)):
+            return [convert(v) for v in value]
+        return value
+
+    return convert(cfg)
+
+
+def _build(tp, value, where: str):
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        tp = next(t for t in options if t is not type(None))
+        origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return from_json(tp, value, where)
+    if tp is pathlib.Path:
+        return pathlib.Path(value)
+    if origin is tuple or tp is tuple:
+        return tuple(value)
+    return value
+
+
+def from_json(cls, data: dict, where: str = "config"):
+    """``cls`` built from ``to_json``'s output; raises ConfigError on any mismatch."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected an object, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r}")
+    kwargs = {}
+    for name in fields:
+        if name in data:
+            kwargs[name] = _build(hints[name], data[name], f"{where}.{name}")
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def save(cfg, run_dir) -> None:
+    """Write ``<run_dir>/config.json`` atomically (a kill leaves the old file or the new one)."""
+    path = pathlib.Path(run_dir) / "config.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(to_json(cfg), indent=2) + "\n")
+    tmp.replace(path)
+
+
+def load_json(run_dir) -> dict:
+    """``<run_dir>/config.json`` as a dict; ConfigError (naming the file) if it is unreadable."""
+    path = pathlib.Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{path}: unreadable ({type(err).__name__})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: not a JSON object")
+    return data
+
+
+def load(cls, run_dir):
+    """The config saved in ``<run_dir>/config.json``; ConfigError (naming the file) if it is damaged."""
+    path = pathlib.Path(run_dir) / "config.json"
+    data = load_json(run_dir)
+    try:
+        cfg = from_json(cls, data)
+        check_ranges(cfg, prefix="", sep="_")
+        return cfg
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def resumed(cfg, run_dir):
+    """The config a ``--resume`` runs with: the saved one wins, except the frame budget (the new
+    total), the progress bar, and where the run folder is now."""
+    old = load(type(cfg), run_dir)
+    return dataclasses.replace(old, run_dir=pathlib.Path(run_dir), frames=cfg.frames, resume=True,
+                               progress=cfg.progress)

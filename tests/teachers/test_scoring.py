@@ -1,0 +1,66 @@
+"""The scoring backend (real SmolLM2 through llama.cpp) and the bot teacher's accuracy dial."""
+
+import numpy as np
+import pytest
+
+from jaxhrl.env import grammar
+from jaxhrl.env.envs import make_env, quiet_reset
+from jaxhrl.teachers import prompt
+from jaxhrl.teachers.bot import BotTeacher, bot_choice
+
+
+def env_at(env_id, seed):
+    env = make_env(env_id)
+    quiet_reset(env, seed)
+    return env
+
+
+@pytest.mark.slow
+def test_trie_scores_equal_one_candidate_at_a_time():
+    from jaxhrl.teachers.scoring import ScoringBackend
+
+    backend = ScoringBackend(n_threads=1, slots=2)
+    env = env_at("BabyAI-GoToImpUnlock-v0", 2**31 + 1)
+    system, user = prompt.areas_system_prompt(), prompt.areas_user_prompt(prompt.areas_text(env), env.mission)
+    cands = prompt.candidate_choices(env)
+    got, scores, n_prompt = backend.score(system, user, cands)
+    assert got == cands and n_prompt > 100 and np.isfinite(scores).all()
+    # Each candidate alone (no trie, one sequence) must score the same: the shared batch and
+    # the KV sequences change nothing but the cost.
+    for k in (0, len(cands) // 2, len(cands) - 1):
+        alone = backend.score(system, user, [cands[k]])[1][0]
+        assert alone == pytest.approx(scores[k], abs=0.02)  # batch shapes change float rounding, a wrong mask changes far more
+    # A second, overlapping prompt reuses the prefix and scores as a fresh backend does.
+    other = env_at("BabyAI-GoToImpUnlock-v0", 2**31 + 2)
+    user2 = prompt.areas_user_prompt(prompt.areas_text(other), other.mission)
+    reused = backend.score(system, user2, prompt.candidate_choices(other))[1]
+    assert backend.last_evaluated < n_prompt
+    fresh = ScoringBackend(n_threads=1, slots=1).score(system, user2, prompt.candidate_choices(other))[1]
+    np.testing.assert_allclose(reused, fresh, atol=0.02)
+    answer = backend.complete(system, user, choices=cands)
+    assert prompt.parse_answer(answer.text) == cands[int(np.argmax(scores))]
+    backend.close()
+
+
+def test_bot_accuracy_is_seeded_and_per_state():
+    envs = [env_at("BabyAI-GoToImpUnlock-v0", 2**31 + i) for i in range(40)]
+    oracle = [bot_choice(e) for e in envs]
+
+    def labels(accuracy, seed, order):
+        teacher = BotTeacher(accuracy=accuracy, seed=seed)
+        keys = {i: teacher.observe(envs[i]) for i in order}
+        return [int(teacher.lookup(np.array([keys[i]]))[0][0]) for i in range(len(envs))], teacher
+
+    exact, _ = labels(1.0, 0, range(40))
+    assert exact == [-1 if o is None else o for o in oracle]
+    noisy, teacher = labels(0.5, 3, range(40))
+    again, _ = labels(0.5, 3, reversed(range(40)))  # the same states in another order
+    assert noisy == again
+    assert noisy != labels(0.5, 4, range(40))[0]
+    agree = np.mean([n == o for n, o in zip(noisy, oracle) if o is not None])
+    assert 0.4 < agree < 0.95 and teacher.stats()["teacher/random"] > 5
+    for env, label in zip(envs, noisy):  # a random label still names something on the grid
+        assert label == -1 or label in prompt.present_choices(env)
+    assert all(label in prompt.present_choices(e) or label == -1 for e, label in zip(envs, labels(0.0, 1, range(40))[0]))
+    with pytest.raises(ValueError):
+        BotTeacher(accuracy=1.5)
