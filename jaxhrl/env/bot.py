@@ -36,7 +36,13 @@ def time_limit(seconds: float):
 class FastBabyAIBot(BabyAIBot):
     """minigrid's BabyAIBot with its breadth-first search's queue popped by index instead of
     ``queue = queue[1:]`` (a copy per pop: quadratic, half of the bot's time on 22x22 grids).
-    Same visiting order, same paths, same actions (tested against the original)."""
+    Same visiting order, same paths, same actions (tested against the original).
+
+    ``doors_passable``: closed, unlocked doors do not stop the search (the bot then walks up to
+    them and opens them on its way). For a bot told the whole region at once: the stock search
+    stops at closed doors, so it asserts on a goal it knows of behind one."""
+
+    doors_passable = False
 
     def _breadth_first_search(self, initial_states, accept_fn, ignore_blockers):
         self.bfs_counter += 1
@@ -62,7 +68,8 @@ class FastBabyAIBot(BabyAIBot):
             if not self.vis_mask[i, j]:  # not observed: not expanded
                 continue
             if cell:
-                if cell.type == "wall" or (cell.type == "door" and not cell.is_open):
+                if cell.type == "wall" or (cell.type == "door" and not cell.is_open
+                                           and (cell.is_locked or not self.doors_passable)):
                     continue
                 if cell.type != "door" and not ignore_blockers:
                     continue

@@ -41,6 +41,7 @@ def make_bot(env, knows_region: bool = False, bot_class=FastBabyAIBot) -> BabyAI
         u.instrs = own
     if knows_region:
         bot.vis_mask[:] = known_region(u)
+        bot.doors_passable = True  # it knows what lies behind closed doors: it plans through them
     return bot
 
 

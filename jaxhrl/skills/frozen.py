@@ -30,8 +30,9 @@ def _goal_table():
 
 @dataclasses.dataclass(frozen=True)
 class SkillSet:
-    params: dict  # stacked: every leaf has a leading axis of 4 (grammar.SKILLS order)
-    net: NetworkConfig
+    params: dict | tuple  # one architecture: stacked, a leading axis of 4 on every leaf (grammar.SKILLS
+    # order); skills of different architectures: a tuple of their 4 parameter trees
+    net: NetworkConfig  # the first skill's (every skill has its memory size: they share one carry)
     view: int
     obs: str  # "view" (the egocentric partial view) or "full" (the whole grid), as the skills trained
     act: callable  # (params, carry, image, choice, reset, key, greedy) -> (action, carry, key)
@@ -46,19 +47,39 @@ def make_skill_act(network: ActorCritic):
     skill_of_choice = jnp.asarray(SKILL_OF_CHOICE)
 
     def act(params, carry, image, choice, reset, key, greedy):
-        n = image.shape[0]
         goal_index = choice[None].astype(jnp.int32)  # [1, N] rows of the 48-goal table
 
         def one_skill(p):
             return network.apply(p, carry, image[None], goal_tokens, goal_mask, goal_index, reset[None])
 
         carries, logits, _ = jax.vmap(one_skill)(params)  # [4, N, M], [4, 1, N, 7]
-        skill, rows = skill_of_choice[choice], jnp.arange(n)
-        carry = jax.tree.map(lambda c: c[skill, rows], carries)
-        logits = logits[skill, 0, rows]
-        key, sample_key = jax.random.split(key)
-        action = jnp.where(greedy, jnp.argmax(logits, -1), jax.random.categorical(sample_key, logits))
-        return action.astype(jnp.int32), carry, key
+        return _own_skill(carries, logits, skill_of_choice[choice], key, greedy)
+
+    return jax.jit(act)
+
+
+def _own_skill(carries, logits, skill, key, greedy):
+    """Per env, the carry and (sampled or greedy) action of its own skill out of all four's."""
+    rows = jnp.arange(skill.shape[0])
+    carry = jax.tree.map(lambda c: c[skill, rows], carries)
+    logits = logits[skill, 0, rows]
+    key, sample_key = jax.random.split(key)
+    action = jnp.where(greedy, jnp.argmax(logits, -1), jax.random.categorical(sample_key, logits))
+    return action.astype(jnp.int32), carry, key
+
+
+def make_mixed_skill_act(networks):
+    """`make_skill_act` for skills of different architectures (``networks`` in grammar.SKILLS
+    order, all with one memory size): each network runs on the whole batch, as the vmap does."""
+    goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
+    skill_of_choice = jnp.asarray(SKILL_OF_CHOICE)
+
+    def act(params, carry, image, choice, reset, key, greedy):
+        goal_index = choice[None].astype(jnp.int32)
+        outs = [net.apply(p, carry, image[None], goal_tokens, goal_mask, goal_index, reset[None])
+                for net, p in zip(networks, params)]
+        carries = jax.tree.map(lambda *c: jnp.stack(c), *[o[0] for o in outs])
+        return _own_skill(carries, jnp.stack([o[1] for o in outs]), skill_of_choice[choice], key, greedy)
 
     return jax.jit(act)
 
@@ -74,14 +95,18 @@ def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
     if missing:
         raise FileNotFoundError(f"no skill run folder for {', '.join(missing)} under {str(skills_dir)!r}")
     configs = [read_config(skills_dir / s) for s in grammar.SKILLS]
-    if len({(network_config(cfg), cfg.view, cfg.obs) for cfg in configs}) != 1:
-        raise ValueError("the four skills must share one network configuration, view size and observation")
+    if len({(cfg.view, cfg.obs, cfg.net.memory) for cfg in configs}) != 1:
+        raise ValueError("the four skills must share one view size, observation and memory size")
     params = []
     for skill in grammar.SKILLS:
         checkpointer = Checkpointer(skills_dir / skill / "checkpoints")
         params.append(checkpointer.restore_params())
         checkpointer.close()
+    nets = [network_config(cfg) for cfg in configs]
+    view, obs = configs[0].view, configs[0].obs
+    if len(set(nets)) > 1:
+        params = tuple(jax.device_put(jax.tree.map(np.asarray, p)) for p in params)
+        return SkillSet(params, nets[0], view, obs, make_mixed_skill_act([ActorCritic(n) for n in nets]))
     # numpy, then one transfer: an eager jnp.stack per leaf compiles a kernel per leaf shape.
     stacked = jax.device_put(jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *params))
-    net = network_config(configs[0])
-    return SkillSet(stacked, net, configs[0].view, configs[0].obs, make_skill_act(ActorCritic(net)))
+    return SkillSet(stacked, nets[0], view, obs, make_skill_act(ActorCritic(nets[0])))

@@ -52,12 +52,11 @@ class ScoringBackend:
 
     scores_choices = True  # the label cache passes each state's candidates
 
-    def __init__(self, model_path: str | None = None, n_threads: int = 1, n_ctx: int = 4096, n_batch: int = 512,
-                 slots: int = 8, max_tokens: int | None = None):  # max_tokens: nothing is generated
+    def __init__(self, model_path: str | None = None, n_threads: int = 1, n_ctx: int = 2048, n_batch: int = 512,
+                 slots: int = 4, max_tokens: int | None = None):  # max_tokens: nothing is generated
         import llama_cpp
-        from llama_cpp.llama_chat_format import Jinja2ChatFormatter
-
         from llama_cpp._logger import set_verbose
+        from llama_cpp.llama_chat_format import Jinja2ChatFormatter
 
         set_verbose(False)  # llama.cpp's loading chatter: errors only
         self._L = L = llama_cpp
@@ -88,12 +87,13 @@ class ScoringBackend:
         template = L.llama_model_chat_template(self._model, None)
         if not template:
             raise RuntimeError(f"{self.model_path} has no chat template")
-        token_text = lambda t: self._piece(t)  # noqa: E731
-        self._format = Jinja2ChatFormatter(template.decode(), eos_token=token_text(L.llama_vocab_eos(self._vocab)),
-                                           bos_token=token_text(L.llama_vocab_bos(self._vocab)))
+        self._format = Jinja2ChatFormatter(template.decode(), eos_token=self._piece(L.llama_vocab_eos(self._vocab)),
+                                           bos_token=self._piece(L.llama_vocab_bos(self._vocab)))
         # Each goal's tokens after the answer prefix, tokenised on their own: the path the model
         # would take after '{"goal": "' ends a token (the prompt is tokenised up to that point).
         self._goal_tokens = [self.tokenize(c.text, special=False) for c in grammar.CHOICES]
+        # A few slots: enough for the states of the same episode that arrive close together;
+        # every cell a slot keeps is attended to by later tokens, so more slots cost time.
         self._slots: list[list[int]] = [[] for _ in range(slots)]  # the tokens each prompt slot holds
         self._used = list(range(slots))  # slot ids, least recently used first
         self._lock = threading.Lock()
@@ -150,8 +150,16 @@ class ScoringBackend:
     def _eval_prompt(self, tokens: list[int]) -> tuple[int, np.ndarray, int]:
         """Evaluate ``tokens`` in a prompt slot, from the slot with the longest common prefix;
         (slot, log-probabilities of the next token, tokens evaluated)."""
-        if len(tokens) + 64 > self.n_ctx // 2:
+        if len(tokens) + 256 > self.n_ctx:  # room for the candidates' batch too
             raise RuntimeError(f"prompt of {len(tokens)} tokens is too long for the context ({self.n_ctx})")
+        try:
+            return self._eval_in_slot(tokens)
+        except RuntimeError:  # the cache is full of other slots' prompts: start from an empty one
+            self._L.llama_memory_clear(self._mem, True)
+            self._slots = [[] for _ in self._slots]
+            return self._eval_in_slot(tokens)
+
+    def _eval_in_slot(self, tokens: list[int]) -> tuple[int, np.ndarray, int]:
         # The last token is always evaluated: its logits are the answer's first distribution.
         best = max(self._used, key=lambda s: self._common(self._slots[s], tokens[:-1]))
         keep = self._common(self._slots[best], tokens[:-1])

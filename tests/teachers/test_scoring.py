@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
 from jaxhrl.teachers import prompt
 from jaxhrl.teachers.bot import BotTeacher, bot_choice

@@ -1,0 +1,58 @@
+"""The frozen skill set: parameters only (no optimiser), one architecture or several."""
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxhrl.env import grammar
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM
+from jaxhrl.rl import agent, learners
+from jaxhrl.runs import config as run_config
+from jaxhrl.runs.checkpoint import Checkpointer
+from jaxhrl.skills import frozen
+from jaxhrl.skills.config import SkillTrainConfig
+
+SMALL = NetworkConfig(conv=(4, 8, 8), memory=16, word_embed=8, goal=16, head=16)
+VIEW = 7
+
+
+def _skill_folder(root: pathlib.Path, skill: str, net: NetworkConfig, seed: int):
+    """A skill run folder holding one checkpoint of freshly initialised parameters."""
+    cfg = SkillTrainConfig(skill=skill, run_dir=root / skill, env="BabyAI-GoToObj-v0", view=VIEW, net=net)
+    state = agent.init_train_state(ActorCritic(net), learners.make_ppo_optimizer(cfg.ppo), VIEW, jax.random.key(seed))
+    (root / skill).mkdir(parents=True)
+    run_config.save(cfg, root / skill)
+    checkpointer = Checkpointer(root / skill / "checkpoints")
+    checkpointer.save(1, state, {"frames": 1})
+    checkpointer.close()
+    return state.params
+
+
+@pytest.mark.parametrize("mixed", [False, True])
+def test_each_env_runs_the_skill_of_its_choice(tmp_path, mixed):
+    nets = {s: dataclasses.replace(SMALL, film=mixed and s in ("open", "unlock")) for s in grammar.SKILLS}
+    params = {s: _skill_folder(tmp_path, s, nets[s], i) for i, s in enumerate(grammar.SKILLS)}
+    skills = frozen.load_skills(tmp_path)
+    assert isinstance(skills.params, tuple) == mixed
+    choices = np.array([grammar.index("goto", "red", "ball"), grammar.index("open", "blue", "door"),
+                        grammar.index("pickup", "green", "key"), grammar.index("unlock", "grey", "door")], np.int32)
+    image = jax.random.randint(jax.random.key(5), (4, VIEW, VIEW, 3), 0, 3).astype(jnp.uint8)
+    reset = np.ones(4, bool)
+    action, carry, _ = skills.act(skills.params, skills.initial_carry(4), image, choices, reset, jax.random.key(0),
+                                  jnp.asarray(True))
+    tokens, mask = frozen._goal_table()
+    for env, skill in enumerate(grammar.SKILLS):
+        _, logits, _ = ActorCritic(nets[skill]).apply(params[skill], ResetLSTM.initial_carry(4, 16), image[None],
+                                                      tokens, mask, choices[None], reset[None])
+        assert int(action[env]) == int(jnp.argmax(logits[0, env]))
+
+
+def test_skills_of_different_memory_sizes_are_refused(tmp_path):
+    for i, s in enumerate(grammar.SKILLS):
+        _skill_folder(tmp_path, s, dataclasses.replace(SMALL, memory=32 if s == "goto" else 16), i)
+    with pytest.raises(ValueError, match="memory"):
+        frozen.load_skills(tmp_path)
