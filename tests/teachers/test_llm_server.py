@@ -6,6 +6,8 @@ import contextlib
 import http.server
 import json
 import os
+import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -40,7 +42,9 @@ class FaultServer:
     takes the next mode from ``script`` (then ``ok``), one of ok (the mission as the goal),
     garbage, illegal (valid JSON, a goal outside the 48), 429, 500, slow (longer than the
     client's timeout), absent (one of the 48 naming ``absent_goal``), article (the mission with
-    "a" for "the"), trickle (a valid answer, one byte per ``trickle_seconds``, until ``stop``)."""
+    "a" for "the"), trickle (a valid answer, one byte per ``trickle_seconds``, until ``stop``),
+    hang (reads the request, never answers until ``stop``), reset (closes the connection with a
+    TCP reset instead of answering)."""
 
     def __init__(self):
         self.script, self.requests, self.headers, self.slow_seconds = [], [], [], 1.5
@@ -66,6 +70,14 @@ class FaultServer:
                     return
                 if mode == "slow":
                     time.sleep(outer.slow_seconds)
+                if mode == "hang":
+                    outer.stop.wait()
+                    return
+                if mode == "reset":  # SO_LINGER 0: close() sends RST, the client sees a reset connection
+                    self.connection.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+                    self.connection.close()
+                    self.close_connection = True
+                    return
                 user = body["messages"][-1]["content"]
                 mission = user.rsplit("Your mission is: ", 1)[1].split("\n")[0].rstrip(".")
                 content = {"ok": json.dumps({"goal": mission}), "garbage": "I think you should go left!",
@@ -199,6 +211,27 @@ def test_a_trickling_server_times_out_on_the_whole_request(fault_server, tmp_pat
     start = time.monotonic()
     teacher.close()
     assert time.monotonic() - start < 3.0  # a stuck request does not hold up exit
+
+
+def test_a_hanging_server_and_a_reset_connection_are_counted_and_never_hold_exit(fault_server, tmp_path):
+    config = LLMConfig(workers=1, timeout=1.0, retries=0, breaker_failures=100)
+    teacher = make_llm_teacher(str(tmp_path), "openai", config, base_url=fault_server.url, model="m",
+                               structured="none")
+    envs = level_states("BabyAI-GoToObj-v0", [0, 1, 2, 3])
+    fault_server.script = ["hang", "reset"]
+    start = time.monotonic()
+    assert teacher.ask(envs[0], timeout=10) is None  # hang: cut by the request's deadline
+    assert teacher.ask(envs[1], timeout=10) is None  # reset: an error, at once
+    assert time.monotonic() - start < 4.0
+    stats = stats_of(teacher)
+    assert stats["timeouts"] == 1 and stats["errors"] == 1 and stats["labels"] == 0
+    assert teacher.ask(envs[2], timeout=10) is not None  # the worker goes on with the next state
+    fault_server.script = ["hang"]
+    teacher.observe(envs[3])
+    time.sleep(0.3)  # that request is in flight, and the server will never answer it
+    start = time.monotonic()
+    teacher.close()
+    assert time.monotonic() - start < 3.0
 
 
 def test_an_answer_naming_an_absent_object_is_invalid_and_a_is_the(fault_server, tmp_path):
