@@ -23,7 +23,7 @@ import sys
 from jaxhrl.env import envs, grammar
 from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
 from jaxhrl.runs import cli
-from jaxhrl.teachers.cache import DB_NAME
+from jaxhrl.teachers.cache import DB_NAME, ForeignLabels
 
 LABEL_FILE = DB_NAME  # the LLM teacher's label cache in the run folder
 FIXED_DOC = """Evaluate a planner that needs no training on held-out episodes and print one JSON line:
@@ -137,6 +137,8 @@ def main(args=None) -> dict:
             line = evaluate_fixed_planner(cfg)
         except sqlite3.DatabaseError as err:
             cli.fail(f"{cfg.run_dir / LABEL_FILE} is damaged ({err}); move it aside to start a new label cache")
+        except ForeignLabels as err:
+            cli.fail(str(err))
     else:
         from jaxhrl.planner.training import train  # imports JAX: after validation, so errors are fast
 

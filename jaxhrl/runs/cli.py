@@ -105,6 +105,8 @@ def run_trainer(train, cfg, label_file: str | None = None) -> dict:
             fail(str(err))
         if isinstance(err, sqlite3.DatabaseError) and label_file is not None:
             fail(f"{run_dir / label_file} is damaged ({err}); move it aside to start a new label cache")
+        if type(err).__name__ == "ForeignLabels":  # the teacher's own check (teachers/cache.py)
+            fail(str(err))
         raise
 
 

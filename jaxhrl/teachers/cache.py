@@ -24,6 +24,7 @@ import hashlib
 import os
 import queue
 import sqlite3
+import sys
 import threading
 import time
 from typing import Literal
@@ -83,6 +84,10 @@ class LLMConfig:
     """Seconds the open breaker waits before it lets one request try again."""
 
 
+class ForeignLabels(ValueError):
+    """The label file holds another model's or prompt's labels (reported as one line)."""
+
+
 class LabelStore:
     """The sqlite file of labels. One connection behind a lock (sqlite objects are per thread
     unless shared explicitly); every write is its own committed transaction."""
@@ -90,19 +95,40 @@ class LabelStore:
     def __init__(self, path: str, identity: str):
         self.path = path
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(path, isolation_level=None, check_same_thread=False, timeout=30)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a process kill loses nothing committed
-        self._db.execute("CREATE TABLE IF NOT EXISTS meta (name TEXT PRIMARY KEY, value TEXT)")
-        self._db.execute("CREATE TABLE IF NOT EXISTS labels (key INTEGER PRIMARY KEY, choice INTEGER NOT NULL, "
-                         "answer TEXT, state TEXT, mission TEXT, seconds REAL, created REAL)")
+        try:
+            self._db = self._open(path)
+        except sqlite3.DatabaseError as err:
+            # A damaged cache costs only labels: keep it for inspection, start a new one.
+            aside = f"{path}.damaged-{time.strftime('%Y%m%d-%H%M%S')}"
+            for suffix in ("", "-wal", "-shm"):
+                if os.path.exists(path + suffix):
+                    os.replace(path + suffix, aside + suffix)
+            print(f"warning: {path} is damaged ({err}); moved to {aside}, starting a new label cache",
+                  file=sys.stderr)
+            self._db = self._open(path)
         self._db.execute("INSERT OR IGNORE INTO meta VALUES ('identity', ?)", (identity,))
         (stored,), = self._db.execute("SELECT value FROM meta WHERE name = 'identity'").fetchall()
         if stored != identity:
             # Labels of another model or prompt would silently teach the wrong thing.
             self._db.close()
-            raise ValueError(f"{path} holds labels of another teacher ({stored}), not {identity}; "
-                             "use another run dir or label file")
+            raise ForeignLabels(f"{path} holds labels of another teacher ({stored}), not {identity}; "
+                                "use another run dir or label file")
+
+    @staticmethod
+    def _open(path: str):
+        db = sqlite3.connect(path, isolation_level=None, check_same_thread=False, timeout=30)
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a process kill loses nothing committed
+            db.execute("CREATE TABLE IF NOT EXISTS meta (name TEXT PRIMARY KEY, value TEXT)")
+            db.execute("CREATE TABLE IF NOT EXISTS labels (key INTEGER PRIMARY KEY, choice INTEGER NOT NULL, "
+                       "answer TEXT, state TEXT, mission TEXT, seconds REAL, created REAL)")
+            db.execute("SELECT count(*) FROM labels").fetchall()  # reads the file: damage shows here
+            db.execute("SELECT value FROM meta WHERE name = 'identity'").fetchall()
+        except sqlite3.DatabaseError:
+            db.close()
+            raise
+        return db
 
     def load(self) -> dict[int, int]:
         with self._lock:

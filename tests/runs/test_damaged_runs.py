@@ -190,20 +190,40 @@ def test_evaluation_of_a_damaged_run_falls_back_or_is_one_line(runs, tmp_path, c
     one_line_exit_2(capsys, lambda: main[program](["--run-dir", str(run_dir), "--episodes", "1"]), "config.json")
 
 
-def test_a_damaged_label_cache_is_one_line_and_a_failed_start_leaves_no_run_behind(tmp_path, capsys):
+def test_a_damaged_label_cache_is_moved_aside_and_rebuilt(tmp_path, capsys):
+    import sqlite3
+
     from jaxhrl.programs import planner
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "llm_labels.sqlite").write_bytes(b"not a database, only text " * 8)
+    served = ["--llm.backend", "openai", "--llm.base-url", "http://127.0.0.1:9/v1", "--llm.model", "m",
+              "--llm.timeout", "1", "--llm.retries", "1"]  # nothing listens there: errors are counted
+    last = planner.main([*PLANNER_TINY, "--teacher", "llm", *served, "--frames", "256", "--run-dir", str(run_dir)])
+    assert last["frames"] == 256 and "moved to" in capsys.readouterr().err
+    aside = [p.name for p in run_dir.iterdir() if p.name.startswith("llm_labels.sqlite.damaged-")]
+    assert len(aside) == 1 and (run_dir / aside[0]).read_bytes().startswith(b"not a database")
+    with sqlite3.connect(run_dir / "llm_labels.sqlite") as db:  # a new, working label cache
+        assert db.execute("SELECT count(*) FROM labels").fetchone()[0] == 0
+
+
+def test_labels_of_another_teacher_are_one_line_and_a_failed_start_leaves_no_run_behind(tmp_path, capsys):
+    from jaxhrl.programs import planner
+    from jaxhrl.teachers.cache import LabelStore
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    LabelStore(str(run_dir / "llm_labels.sqlite"), "another model and prompt")._db.close()
     served = ["--llm.backend", "openai", "--llm.base-url", "http://127.0.0.1:9/v1", "--llm.model", "m"]
     one_line_exit_2(capsys, lambda: planner.main([*PLANNER_TINY, "--teacher", "llm", *served, "--frames", "256",
-                                                  "--run-dir", str(run_dir)]), "llm_labels.sqlite")
+                                                  "--run-dir", str(run_dir)]), "another teacher")
     # the run never got to its first checkpoint: only the label cache (the user's file) is left,
     # so the same command without --resume is not refused
-    assert sorted(p.name for p in run_dir.iterdir()) == ["llm_labels.sqlite"]
+    assert sorted(p.name for p in run_dir.iterdir() if not p.name.endswith(("-wal", "-shm"))) == \
+        ["llm_labels.sqlite"]
     one_line_exit_2(capsys, lambda: planner.main(["--planner", "llm", *served, "--eval-episodes", "1",
-                                                  "--run-dir", str(run_dir)]), "llm_labels.sqlite")
+                                                  "--run-dir", str(run_dir)]), "another teacher")
 
 
 def test_a_missing_model_wheel_is_one_line_before_anything_is_written(tmp_path, capsys, monkeypatch):
