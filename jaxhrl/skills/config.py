@@ -32,7 +32,7 @@ class PolicyTrainConfig:
 
     run_dir: pathlib.Path
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, config.json."""
-    env: str | None = None
+    env: str | None
     """Gymnasium id of one level to train on, e.g. BabyAI-GoToObj-v0."""
     frames: int = 300_000
     """Environment frames to train for (with --resume: the new total)."""
