@@ -120,9 +120,17 @@ def resume_or_new(cfg):
             return run_config.resumed(cfg, run_dir)
         except run_config.ConfigError as err:
             raise UsageError(str(err)) from None
-    if not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()):
+    if not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()) and _holds_a_run(run_dir):
         raise UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
     return cfg
+
+
+def _holds_a_run(run_dir: pathlib.Path) -> bool:
+    """A checkpoint or a metrics line: a run killed before its first checkpoint left only its
+    config (and an empty log), which a new run may replace."""
+    checkpoints = run_dir / "checkpoints"
+    metrics = run_dir / "metrics.jsonl"
+    return (checkpoints.is_dir() and any(checkpoints.iterdir())) or (metrics.exists() and metrics.stat().st_size > 0)
 
 
 def check_ranges(cfg) -> None:

@@ -76,11 +76,19 @@ def test_unwritable_run_dir_is_rejected(tmp_path, capsys):
 def test_existing_run_needs_resume(tmp_path, capsys):
     from jaxhrl.programs import skills
 
-    (tmp_path / "metrics.jsonl").write_text("")
+    (tmp_path / "metrics.jsonl").write_text('{"frames": 256}\n')
     with pytest.raises(SystemExit) as exit_:
         skills.main(["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--run-dir", str(tmp_path)])
     assert exit_.value.code == 2 and "--resume" in capsys.readouterr().err
-    assert (tmp_path / "metrics.jsonl").read_text() == ""
+    assert (tmp_path / "metrics.jsonl").read_text() == '{"frames": 256}\n'
+
+
+def test_a_run_killed_before_its_first_checkpoint_does_not_block_a_new_one(tmp_path):
+    from jaxhrl.programs import skills
+
+    (tmp_path / "config.json").write_text("{}")  # what a SIGKILL during start-up leaves
+    (tmp_path / "metrics.jsonl").write_text("")
+    assert skills.main([*TINY, "--frames", "256", "--run-dir", str(tmp_path)])["frames"] == 256
 
 
 @pytest.mark.slow
