@@ -132,17 +132,17 @@ def main(args=None) -> dict:
         cfg = validate(cfg)
     except cli.UsageError as err:
         cli.fail(str(err))
-    if isinstance(cfg, FixedPlannerConfig):
-        try:
+    try:
+        if isinstance(cfg, FixedPlannerConfig):
             line = evaluate_fixed_planner(cfg)
-        except sqlite3.DatabaseError as err:
-            cli.fail(f"{cfg.run_dir / LABEL_FILE} is damaged ({err}); move it aside to start a new label cache")
-        except ForeignLabels as err:
-            cli.fail(str(err))
-    else:
-        from jaxhrl.planner.training import train  # imports JAX: after validation, so errors are fast
+        else:
+            from jaxhrl.planner.training import train  # imports JAX: after validation, so errors are fast
 
-        line = cli.run_trainer(train, cfg, label_file=LABEL_FILE)
+            line = cli.run_trainer(train, cfg)
+    except sqlite3.DatabaseError as err:  # a damaged cache is rebuilt at start-up; this is later damage
+        cli.fail(f"{cfg.run_dir / LABEL_FILE} is damaged ({err}); move it aside to start a new label cache")
+    except ForeignLabels as err:
+        cli.fail(str(err))
     print(json.dumps(line))
     return line
 

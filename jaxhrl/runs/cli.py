@@ -8,7 +8,6 @@ import io
 import pathlib
 import re
 import shutil
-import sqlite3
 import sys
 import tempfile
 
@@ -79,11 +78,11 @@ RUN_FILES = ("config.json", "config.json.tmp", "metrics.jsonl", "metrics.jsonl.t
              "checkpoints", "replay")
 
 
-def run_trainer(train, cfg, label_file: str | None = None) -> dict:
+def run_trainer(train, cfg) -> dict:
     """``train(cfg)``, for a program: a run folder that cannot be resumed (no readable checkpoint,
-    damaged config.json) or a damaged ``label_file`` in it is one line on stderr and exit 2; and a
-    run that fails before its first checkpoint (e.g. a model that cannot be loaded) takes what it
-    wrote with it, so the next run of the command is not told the folder already holds a run."""
+    damaged config.json) is one line on stderr and exit 2; and a run that fails before its first
+    checkpoint (e.g. a model that cannot be loaded) takes what it wrote with it, so the next run of
+    the command is not told the folder already holds a run. Other errors are raised after that."""
     from jaxhrl.runs.checkpoint import CheckpointError
     from jaxhrl.runs.scaffold import RunError
 
@@ -91,8 +90,7 @@ def run_trainer(train, cfg, label_file: str | None = None) -> dict:
     try:
         return train(cfg)
     except BaseException as err:
-        checkpoints = run_dir / "checkpoints"
-        if not (checkpoints.is_dir() and any(checkpoints.iterdir())):
+        if not has_checkpoint(run_dir):
             for name in RUN_FILES:
                 path = run_dir / name
                 if path.is_dir():
@@ -103,11 +101,12 @@ def run_trainer(train, cfg, label_file: str | None = None) -> dict:
                 run_dir.rmdir()  # only when empty
         if isinstance(err, (RunError, CheckpointError, run_config.ConfigError)):
             fail(str(err))
-        if isinstance(err, sqlite3.DatabaseError) and label_file is not None:
-            fail(f"{run_dir / label_file} is damaged ({err}); move it aside to start a new label cache")
-        if type(err).__name__ == "ForeignLabels":  # the teacher's own check (teachers/cache.py)
-            fail(str(err))
         raise
+
+
+def has_checkpoint(run_dir) -> bool:
+    checkpoints = pathlib.Path(run_dir) / "checkpoints"
+    return checkpoints.is_dir() and any(checkpoints.iterdir())
 
 
 def resume_or_new(cfg):
@@ -128,9 +127,8 @@ def resume_or_new(cfg):
 def _holds_a_run(run_dir: pathlib.Path) -> bool:
     """A checkpoint or a metrics line: a run killed before its first checkpoint left only its
     config (and an empty log), which a new run may replace."""
-    checkpoints = run_dir / "checkpoints"
     metrics = run_dir / "metrics.jsonl"
-    return (checkpoints.is_dir() and any(checkpoints.iterdir())) or (metrics.exists() and metrics.stat().st_size > 0)
+    return has_checkpoint(run_dir) or (metrics.exists() and metrics.stat().st_size > 0)
 
 
 def check_ranges(cfg) -> None:
