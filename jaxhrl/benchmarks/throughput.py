@@ -40,7 +40,8 @@ class Args:
     seed: int = 0
     """Seed of levels, actions and parameters."""
     net: NetworkConfig = NetworkConfig()
-    """The skill network measured (bow_film_learner_frames_per_s: the same with --net.arch bow_film)."""
+    """The skill network measured (bow_film_learner_frames_per_s: the same with --net.arch bow_film;
+    grid_learner_frames_per_s: the whole-grid skill network, `GRID_SKILL`, on a 22x22 grid)."""
 
 
 def env_only_steps_per_s(args: Args, fast: bool) -> float:
@@ -59,7 +60,12 @@ def env_only_steps_per_s(args: Args, fast: bool) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def _ppo(args: Args, fast: bool):
+# The whole-grid skill network (--obs grid) as the shipped skills configure it, on a 22x22 level.
+GRID_SKILL = {"env": "BabyAI-GoToImpUnlock-v0", "view": 22, "obs": "grid",
+              "net": NetworkConfig(arch="grid", memory=0, channels=16, conv=(16, 32, 64))}
+
+
+def _ppo(args: Args, fast: bool, obs: str = "view"):
     """A fresh PPO state, its jitted update and a rollout collector, as the training loop builds them."""
     import jax
 
@@ -70,9 +76,10 @@ def _ppo(args: Args, fast: bool):
     from jaxhrl.skills.training import build
 
     cfg = SkillTrainConfig(skill="goto", run_dir=pathlib.Path("unused"), env=args.env, view=args.view,
-                           seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs), net=args.net)
+                           seed=args.seed, ppo=learners.PPOConfig(num_envs=args.num_envs), net=args.net, obs=obs)
     _, state, update, act, value = build(cfg)
-    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast)
+    vec = VecEnv(args.env, args.num_envs, lambda i, e: envs.train_seed(args.seed, i, e), args.view, fast=fast,
+                 obs=obs)
     collector = RolloutCollector(vec, act, value, cfg.ppo.num_steps, cfg.ppo.recurrence, cfg.net.memory,
                                  cfg.ppo.gamma, jax.random.key(args.seed))
     return state, update, collector, args.num_envs * cfg.ppo.num_steps
@@ -95,13 +102,13 @@ def train_frames_per_s(args: Args, fast: bool, overlap: bool) -> float:
     return args.train_updates * frames_per_update / (time.perf_counter() - start)
 
 
-def learner_frames_per_s(args: Args) -> float:
+def learner_frames_per_s(args: Args, obs: str = "view") -> float:
     """The jitted PPO update alone, repeated on one collected rollout: the rate no host loop on
     these cores can beat, however well it overlaps (its inverse plus the env's is the sequential
     loop's time per frame)."""
     import jax
 
-    state, update, collector, frames_per_update = _ppo(args, fast=True)
+    state, update, collector, frames_per_update = _ppo(args, fast=True, obs=obs)
     rollout = collector.collect(state.params)
     key = jax.random.key(args.seed + 1)
     state, metrics = update(state, rollout, key)  # warm-up: compiles
@@ -135,6 +142,7 @@ MEASUREMENTS = {
     "learner_frames_per_s": learner_frames_per_s,
     "bow_film_learner_frames_per_s": lambda a: learner_frames_per_s(
         dataclasses.replace(a, net=dataclasses.replace(a.net, arch="bow_film"))),
+    "grid_learner_frames_per_s": lambda a: learner_frames_per_s(dataclasses.replace(a, **GRID_SKILL), obs="grid"),
     "minigrid_reset_ms": lambda a: reset_ms(a, fast=False),
     "fast_reset_ms": lambda a: reset_ms(a, fast=True),
 }

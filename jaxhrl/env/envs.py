@@ -24,6 +24,7 @@ from jaxhrl.env import levels, midway  # noqa: F401  (register the JaxHRL-* ids)
 # sets of generated levels never share a seed.
 EVAL_SEED_BASE = 2**31
 FULL_GRID_CHANNELS = 6
+DEFAULT_VIEW = 7  # minigrid's agent_view_size
 AGENT_CELL = (10, 0)  # minigrid's OBJECT_TO_IDX["agent"], COLOR_TO_IDX["red"]: FullyObsWrapper's agent cell
 
 
@@ -120,4 +121,30 @@ def full_image(env, encoded: np.ndarray | None = None) -> np.ndarray:
     out = fast_reset.encode_grid(env.grid) if encoded is None else encoded.copy()
     x, y = env.agent_pos
     out[x, y] = (*AGENT_CELL, env.agent_dir)
+    return out
+
+
+CARRIED_KINDS = {"key": 1, "ball": 2, "box": 3}  # what an agent can carry in BabyAI; 0: nothing
+GRID_STATE_IDS = 4 * (1 + len(CARRIED_KINDS))  # ids of the agent cell's state in `grid_image`
+_WALL_CELL = (2, 5, 0)  # OBJECT_TO_IDX["wall"], COLOR_TO_IDX["grey"]: what lies beyond the grid
+
+
+def grid_image(env, canvas: int, encoded: np.ndarray | None = None) -> np.ndarray:
+    """A skill's view of the whole grid, uint8 [canvas, canvas, 3]: ``grid.encode()`` padded with
+    walls to ``canvas`` (any grid that fits), the agent's cell written as (agent, colour of what
+    it carries, direction + 4 * `CARRIED_KINDS` of it). Three ids a cell like the egocentric view,
+    so skills of either observation share one network and rollout layout; unlike `full_image` it
+    keeps what is carried (a pickup goal while carrying needs a drop first).
+    """
+    env = env.unwrapped
+    if env.width > canvas or env.height > canvas:
+        raise ValueError(f"a {env.width}x{env.height} grid does not fit a {canvas}x{canvas} skill canvas")
+    out = np.empty((canvas, canvas, 3), np.uint8)
+    out[:] = _WALL_CELL
+    out[: env.width, : env.height] = fast_reset.encode_grid(env.grid) if encoded is None else encoded
+    x, y = env.agent_pos
+    carried = env.carrying
+    kind = 0 if carried is None else CARRIED_KINDS[carried.type]
+    colour = 0 if carried is None else carried.encode()[1]
+    out[x, y] = (AGENT_CELL[0], colour, env.agent_dir + 4 * kind)
     return out

@@ -36,10 +36,13 @@ class VecEnv:
 
     def __init__(self, env_id: str, num_envs: int, seed_fn, view_size: int = 11, episodes=None,
                  fast: bool = True, keep_final_grids: bool = False, obs: str = "view"):
-        if obs not in ("view", "full"):
-            raise ValueError(f"obs must be 'view' or 'full', got {obs!r}")
-        self.envs = [envs.make_env(env_id, view_size) for _ in range(num_envs)]
-        # obs "full": images are `envs.full_image` (FullyObsWrapper style, [W, H, 3]) instead of views.
+        if obs not in ("view", "full", "grid"):
+            raise ValueError(f"obs must be 'view', 'full' or 'grid', got {obs!r}")
+        # With obs "grid", view_size is the canvas; the envs keep minigrid's own view (unused).
+        agent_view = envs.DEFAULT_VIEW if obs == "grid" else view_size
+        self.envs = [envs.make_env(env_id, agent_view) for _ in range(num_envs)]
+        # obs "full": images are `envs.full_image` (FullyObsWrapper style, [W, H, 3]) instead of views;
+        # obs "grid": `envs.grid_image`, the whole grid padded to view_size x view_size.
         self.obs = obs
         self.seed_fn = seed_fn
         # episodes[i] counts the episodes env i has started: with seed_fn it fixes the next level.
@@ -48,11 +51,12 @@ class VecEnv:
         self.fast = fast and fast_obs.supports(self.envs[0])
         if fast and not self.fast:
             fast_obs.warn_fallback(env_id)
-        self.cache = fast_obs.GridCache(self.envs, view_size) if self.fast else None
+        self.cache = fast_obs.GridCache(self.envs, agent_view) if self.fast else None
         if self.fast:
             for env in self.envs:  # an instance attribute: minigrid's step/reset call self.gen_obs()
                 env.gen_obs = _no_image_obs.__get__(env)
                 fast_reset.install(env)
+        self.view_size = view_size
         shape = (self.envs[0].width, self.envs[0].height) if obs == "full" else (view_size, view_size)
         self._image = np.zeros((num_envs, *shape, 3), np.uint8)
         self._tokens = np.zeros((num_envs, vocab.MAX_MISSION_LEN), np.int32)
@@ -130,12 +134,16 @@ class VecEnv:
                           episode_return, episode_length)
 
     def _slow_image(self, i: int, obs: dict) -> np.ndarray:
+        if self.obs == "grid":
+            return envs.grid_image(self.envs[i], self.view_size)
         return envs.full_image(self.envs[i]) if self.obs == "full" else obs["image"]
 
     def _fast_images(self, index=None) -> np.ndarray:
         if self.obs == "view":
             return self.cache.views(index)
         index = range(self.num_envs) if index is None else index
+        if self.obs == "grid":
+            return np.stack([envs.grid_image(self.envs[i], self.view_size, self.cache.full_grid(i)) for i in index])
         return np.stack([envs.full_image(self.envs[i], self.cache.full_grid(i)) for i in index])
 
     def full_grid(self, i: int) -> np.ndarray:

@@ -34,7 +34,8 @@ class NetworkConfig:
     conv: tuple[int, ...] = (16, 32, 64)
     """Channels of the three 2x2 convs (max-pool 2 after the first), as in BabyAI's basic model."""
     memory: int = 128
-    """LSTM units (the original used the image size, 576 at 11x11: ~7x the LSTM FLOPs)."""
+    """LSTM units (the original used the image size, 576 at 11x11: ~7x the LSTM FLOPs); 0: no
+    memory, the heads read the image features (for a policy that sees the whole grid)."""
     word_embed: int = 32
     """Word embedding width of the goal encoder."""
     goal: int = 128
@@ -45,15 +46,18 @@ class NetworkConfig:
     """basic: also condition the image features on the goal before the memory (FiLM: per-channel
     scale and shift of the last conv's output from the goal embedding, as BabyAI's own models do).
     Off: rl-starter-files' / the paper's basic model, where the goal only meets the LSTM's output."""
-    arch: Literal["basic", "bow_film"] = "basic"
+    arch: Literal["basic", "bow_film", "grid"] = "basic"
     """basic: the paper's image encoder (2x2 convs over one-hot ids, --net.conv). bow_film: BabyAI
     1.1's: a learned embedding per cell attribute summed per cell (bag of words), a 3x3 conv, then
     --net.film-blocks residual 3x3-conv blocks FiLM-conditioned on the goal, no pooling before
-    them, one 2x2 max-pool after; then the same LSTM memory and heads."""
+    them, one 2x2 max-pool after; then the same LSTM memory and heads. grid: for the whole grid
+    (`envs.grid_image`): see `GridEncoder`."""
     channels: int = 32
     """bow_film: width of the cell embedding and of every 3x3 conv."""
     film_blocks: int = 2
     """bow_film: residual FiLM blocks."""
+    window: int = 5
+    """grid: radius of the egocentric window read beside the whole grid (side 2 * window + 1)."""
     state_ids: int = NUM_STATE_IDS
     """Ids of the state channel: 3 in minigrid's encoding; the full observation (FullyObsWrapper
     style, `envs.full_image`) writes the agent's direction 0..3 there, so it needs 4."""
@@ -139,6 +143,82 @@ class BowFilmEncoder(nn.Module):
             y = Conv3x3(c, name=f"block_{i}")(x)
             x = x + nn.relu(y * (1.0 + scale[:, None, None]) + shift[:, None, None])  # residual FiLM
         return max_pool2(x).reshape(x.shape[0], -1)
+
+
+class GridEncoder(nn.Module):
+    """Whole grid ids [B, W, H, 3] (`envs.grid_image`) and goal [B, G] -> features [B, F].
+
+    Each cell's bag-of-words embedding is FiLM-modulated by the goal and passed through a per-cell
+    layer before any pooling, so "this cell holds the goal's object" is computed at full
+    resolution (BabyAI 1.1's grounding; the planner's network does the same). Two readings of
+    those cell features follow:
+
+    * the whole grid, allocentric and coarse: three 2x2 convs with two 2x2 max-pools, flattened
+      (on a 3x3-room grid the last map is about one cell a room: which way to the goal's room);
+    * an egocentric window of side 2 * ``window`` + 1 around the agent, rotated to its heading and
+      flattened (where the next doorway or the goal lies relative to the agent, which the pooled
+      map blurs; the egocentric frame makes that the same for every heading and position).
+
+    The window is gathered from the ids (no gradient through the gather, which is slow to
+    differentiate on XLA:CPU) and embedded by the same layers as the grid.
+    """
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, image, goal):
+        image = image.astype(jnp.int32)
+        c = self.cfg.channels
+        scale, shift = jnp.split(nn.Dense(2 * c, name="film")(goal), 2, axis=-1)
+        bow, cell = nn.Dense(c, name="bow"), nn.Dense(c, name="cell")
+
+        def embed(ids):  # [B, ..., 3] ids -> [B, ..., c], conditioned on the goal
+            sizes = (NUM_OBJECT_IDS, NUM_COLOR_IDS, self.cfg.state_ids)
+            onehot = jnp.concatenate([jax.nn.one_hot(ids[..., i], n) for i, n in enumerate(sizes)], axis=-1)
+            x = nn.relu(bow(onehot) * (1.0 + scale[:, None, None]) + shift[:, None, None])
+            return nn.relu(cell(x))
+
+        window, direction = egocentric_window(image, self.cfg.window)
+        y = embed(image)
+        for i, features in enumerate(self.cfg.conv):
+            y = nn.relu(Conv2x2(features)(y))
+            if i < 2:
+                y = max_pool2(y)
+        b = image.shape[0]
+        return jnp.concatenate([y.reshape(b, -1), embed(window).reshape(b, -1), jax.nn.one_hot(direction, 4)], -1)
+
+
+AGENT_OBJECT_ID = 10  # minigrid's OBJECT_TO_IDX["agent"]
+_DIR_TO_VEC = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's directions 0..3
+
+
+def window_offsets(radius: int):
+    """[4, S, S, 2] world offsets of egocentric window cell (u, v), S = 2 * radius + 1, for each
+    heading: u runs left to right across the agent's heading, v from behind it to ahead of it."""
+    import numpy as np
+
+    side = np.arange(-radius, radius + 1)
+    u, v = np.meshgrid(side, side, indexing="ij")
+    out = np.zeros((4, len(side), len(side), 2), np.int32)
+    for d, (fx, fy) in enumerate(_DIR_TO_VEC):
+        rx, ry = -fy, fx  # the agent's right
+        out[d, ..., 0], out[d, ..., 1] = u * rx + v * fx, u * ry + v * fy
+    return out
+
+
+def egocentric_window(image, radius: int):
+    """ids [B, W, H, 3] of a whole grid -> (ids [B, S, S, 3] of the window around its agent,
+    rotated to the agent's heading (cells beyond the grid: 0, "unseen"), headings [B])."""
+    b, _, h, _ = image.shape
+    agent = image[..., 0] == AGENT_OBJECT_ID  # one cell each
+    where = jnp.argmax(agent.reshape(b, -1), axis=-1)
+    x, y = where // h, where % h
+    direction = image[jnp.arange(b), x, y, 2] % 4
+    offsets = jnp.asarray(window_offsets(radius))[direction]  # [B, S, S, 2]
+    padded = jnp.pad(image, ((0, 0), (radius, radius), (radius, radius), (0, 0)))
+    xs = x[:, None, None] + radius + offsets[..., 0]
+    ys = y[:, None, None] + radius + offsets[..., 1]
+    return padded[jnp.arange(b)[:, None, None], xs, ys], direction
 
 
 class GoalEncoder(nn.Module):
@@ -246,10 +326,15 @@ class ActorCritic(nn.Module):
         frames = image.reshape(t * b, *image.shape[2:])
         if self.cfg.arch == "bow_film":
             features = BowFilmEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
+        elif self.cfg.arch == "grid":
+            features = GridEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
         else:
             features = ImageEncoder(self.cfg)(frames, goal.reshape(t * b, -1) if self.cfg.film else None)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
-        carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
+        if self.cfg.memory:
+            carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
+        else:  # no memory: the (empty) carry passes through
+            memory = nn.relu(nn.Dense(self.cfg.head * 2, name="torso")(features))
         x = jnp.concatenate([memory, goal], axis=-1)
         logits = nn.Dense(NUM_ACTIONS, name="actor_out")(nn.tanh(nn.Dense(self.cfg.head, name="actor")(x)))
         value = nn.Dense(1, name="critic_out")(nn.tanh(nn.Dense(self.cfg.head, name="critic")(x)))

@@ -1,6 +1,8 @@
 """Train a skill policy with recurrent PPO (or A2C) on one BabyAI level or over its curriculum.
 
 Example: jaxhrl-skills --skill goto --env BabyAI-GoToObj-v0 --frames 300000 --run-dir runs/x
+--recipe grid stands for the flags of the shipped whole-grid skills (jaxhrl/skills/recipes.py),
+e.g. jaxhrl-skills --recipe grid --skill pickup --run-dir runs/pickup; flags given after it win.
 Writes <run-dir>/metrics.jsonl, <run-dir>/tensorboard/ and orbax checkpoints in <run-dir>/checkpoints/.
 """
 
@@ -9,7 +11,7 @@ from __future__ import annotations
 import json
 import pathlib
 
-from jaxhrl.env import envs
+from jaxhrl.env import envs, levels
 from jaxhrl.runs import cli
 from jaxhrl.runs import config as run_config
 from jaxhrl.skills.config import PolicyTrainConfig, SkillTrainConfig, network_config, read_config
@@ -32,12 +34,30 @@ def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
         if sequences % cfg.imitation.minibatches:
             raise cli.UsageError(f"--imitation.minibatches {cfg.imitation.minibatches} does not divide the "
                                  f"{sequences} sequences of a rollout")
-    if cfg.view < 3 or cfg.view % 2 == 0:
+    if cfg.imitation.demo_frames and (cfg.obs != "grid" or cfg.imitation.expert != "route" or cfg.env is None):
+        raise cli.UsageError("--imitation.demo-frames needs --obs grid, --imitation.expert route and --env")
+    if cfg.imitation.expert == "route" and cfg.obs == "view":
+        raise cli.UsageError("--imitation.expert route needs a whole-grid observation (--obs grid or full)")
+    if cfg.obs == "grid":
+        if cfg.net.arch != "grid":
+            raise cli.UsageError("--obs grid needs --net.arch grid")
+        check_canvas(cfg)
+    elif cfg.view < 3 or cfg.view % 2 == 0:
         raise cli.UsageError(f"--view must be odd and >= 3, got {cfg.view}")
     if cfg.warm_start.run is not None:
         check_warm_start(cfg)
     cli.ensure_writable_dir(run_dir)
     return cfg
+
+
+def check_canvas(cfg: PolicyTrainConfig) -> None:
+    """With --obs grid, every level the run can meet must fit the --view x --view canvas."""
+    ids = [cfg.env] if cfg.env is not None else [s.env_id for scene in levels.SCENES[cfg.skill] for s in scene]
+    for env_id in ids:
+        env = envs.make_env(env_id)
+        if env.width > cfg.view or env.height > cfg.view:
+            raise cli.UsageError(f"{env_id}'s {env.width}x{env.height} grid does not fit --view {cfg.view} "
+                                 "(the grid canvas with --obs grid)")
 
 
 def check_warm_start(cfg: PolicyTrainConfig) -> None:
@@ -66,6 +86,14 @@ def run(cfg: PolicyTrainConfig) -> dict:
 
 
 def main(args=None) -> dict:
+    import sys
+
+    from jaxhrl.skills import recipes
+
+    try:
+        args = recipes.expand(sys.argv[1:] if args is None else args)
+    except recipes.RecipeError as err:
+        cli.fail(str(err))
     return run(cli.parse(SkillTrainConfig, args, description=__doc__))
 
 

@@ -133,7 +133,7 @@ class Sequences(NamedTuple):
 
 def make_sequences(rollout: Rollout, advantage, recurrence: int) -> Sequences:
     seq = lambda x: to_sequences(x, recurrence)  # noqa: E731
-    carry = jax.tree.map(lambda c: c.reshape(-1, c.shape[-1]), rollout.carry)  # [C*N, M]
+    carry = jax.tree.map(lambda c: c.reshape(c.shape[0] * c.shape[1], c.shape[-1]), rollout.carry)  # [C*N, M]
     return Sequences(
         carry, seq(rollout.image), seq(rollout.goal_index), seq(rollout.reset),
         seq(rollout.action), seq(rollout.log_prob), seq(rollout.value), seq(advantage),

@@ -7,6 +7,7 @@ chunk's start (truncated BPTT), and both minibatch over sequences, never over ti
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -212,6 +213,23 @@ class ImitationConfig:
     """Weight of an entropy bonus (none: the bot's choice is the target)."""
     bot_time_limit: float = 0.5
     """Seconds per bot step before it is abandoned (its replan can loop forever)."""
+    demo_frames: int = 0
+    """Before the online phase: behaviour cloning on this many frames of offline demonstrations
+    of the route expert (`skills.demos`; needs --obs grid, --imitation.expert route and --env;
+    0: none). They count as frames of the run."""
+    demo_epochs: int = 4
+    """Passes over the demonstrations."""
+    demo_noise: float = 0.25
+    """Probability of a random move instead of the expert's while demonstrating (the label stays
+    the expert's): states just off its route, where a learner drifts."""
+    demo_batch: int = 256
+    """Frames per cloning step."""
+    demo_workers: int = 2
+    """Processes generating the demonstrations."""
+    expert: Literal["bot", "route"] = "bot"
+    """bot: the BabyAI bot, knowing what the agent has seen (or, with a whole-grid observation,
+    the whole region). route: the shortest-route expert (`env.route`), for a whole-grid
+    observation only: a function of the state, ~5x cheaper per label than the bot."""
 
     def expert_fraction(self, frames: int) -> float:
         done = min(frames / self.frames, 1.0) if self.frames else 1.0

@@ -67,7 +67,10 @@ RANGES: dict[str, Range] = {
     "value_coef": NON_NEGATIVE,
     "pickup_bias": ANY,
     "id_embed": NON_NEGATIVE,  # 0: one-hot ids
+    "memory": NON_NEGATIVE,  # 0: no LSTM (a policy that sees the whole grid)
     "ImitationConfig.frames": NON_NEGATIVE,  # 0: no imitation
+    "demo_frames": NON_NEGATIVE,  # 0: no offline demonstrations
+    "demo_noise": FRACTION,
     "expert_start": FRACTION,
     "expert_end": FRACTION,
     "rmsprop_decay": Range(0, 1, True, False),

@@ -41,10 +41,12 @@ class PolicyTrainConfig:
     algo: Literal["ppo", "a2c"] = "ppo"
     """Learner: recurrent PPO (Adam) or A2C (RMSprop)."""
     view: int = 11
-    """Side of the egocentric partial view (odd)."""
-    obs: Literal["view", "full"] = "view"
-    """What the policy sees: the egocentric view, or the full grid [W, H, 3] in minigrid's
-    FullyObsWrapper style (the paper's flat baselines; needs --env)."""
+    """Side of the egocentric partial view (odd); with --obs grid, the side of the square every
+    grid is padded to (22 fits every BabyAI level)."""
+    obs: Literal["view", "full", "grid"] = "view"
+    """What the policy sees: the egocentric view; the full grid [W, H, 3] in minigrid's
+    FullyObsWrapper style (the paper's flat baselines; needs --env); or grid: the whole grid as
+    the planner sees it, padded to --view (any BabyAI grid; use --net.arch grid)."""
     log_interval: int = 25_600
     """Frames between log lines; each line comes with an evaluation and a checkpoint."""
     eval_episodes: int = 100
@@ -108,7 +110,10 @@ class FlatTrainConfig(PolicyTrainConfig):
 
 
 def network_config(cfg: PolicyTrainConfig) -> NetworkConfig:
-    """cfg.net, with the 4 state ids the full observation's agent cell (direction 0..3) needs."""
+    """cfg.net, with the 4 state ids the full observation's agent cell (direction 0..3) needs, or
+    the grid observation's 16 (direction and what is carried)."""
+    if cfg.obs == "grid":
+        return dataclasses.replace(cfg.net, state_ids=max(cfg.net.state_ids, envs.GRID_STATE_IDS))
     if cfg.obs == "full":
         return dataclasses.replace(cfg.net, state_ids=max(cfg.net.state_ids, 4))
     return cfg.net

@@ -27,7 +27,7 @@ def evaluate(act, params, env_id: str, episodes: int, memory: int, view_size: in
     """
     probes = probes or {}
     width = min(episodes, max_parallel)
-    full_grid = obs == "full"
+    full_grid = obs != "view"  # the bot then knows the whole region, as the policy sees it
     vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), view_size, fast=fast, obs=obs)
     obs = vec.reset()
     carry = ResetLSTM.initial_carry(width, memory)
@@ -39,9 +39,10 @@ def evaluate(act, params, env_id: str, episodes: int, memory: int, view_size: in
     seen = {name: {} for name in probes}
     expert = None
     if bot_agreement:
-        from jaxhrl.skills.expert import BotExpert
+        from jaxhrl.skills.expert import make_expert
 
-        expert = BotExpert(vec.envs, seed=0, cache=None if full_grid else vec.cache, knows_region=full_grid)
+        # The expert such a policy imitates: the route expert for the padded whole grid.
+        expert = make_expert("route" if obs == "grid" else "bot", vec.envs, 0, vec.cache, knows_region=full_grid)
         expert.fraction = 0.0  # labels only: the policy drives
         agree = labelled = 0
         taken = np.zeros(width, np.int32)

@@ -22,6 +22,7 @@ import numpy as np
 from minigrid.envs.babyai.core.verifier import GoToInstr, ObjDesc, OpenInstr, PickupInstr
 from minigrid.utils.baby_ai_bot import BabyAIBot
 
+from jaxhrl.env import route
 from jaxhrl.env.bot import BotTimeout, FastBabyAIBot, time_limit
 from jaxhrl.env.reachability import known_region
 
@@ -111,3 +112,47 @@ class BotExpert:
         return {"imitation/expert_fraction": self.fraction,
                 "imitation/labelled": self.counts["labels"] / total,
                 "imitation/bot_failures": float(self.counts["failures"])}
+
+
+_UNSET = object()
+
+
+class RouteExpert:
+    """`BotExpert`'s interface over `route.action`: the shortest-route expert, for policies that
+    see the whole grid (its labels are a function of the state, so they need no per-env bot and
+    are never abandoned). ``cache``: the VecEnv's `fast_obs.GridCache`, whose encoded grids it reads."""
+
+    def __init__(self, envs, seed: int, cache=None):
+        self.envs, self.cache = envs, cache
+        self.fraction = 1.0
+        self.rng = np.random.default_rng(seed)
+        self.routes = [route.RouteCache() for _ in envs]
+        self.goals: list = [_UNSET] * len(envs)  # each env's goal index (None: not a grammar goal, no label)
+        self.drives = np.zeros(len(envs), bool)
+        self.counts = {"labels": 0, "unlabelled": 0}
+
+    def advise(self, reset: np.ndarray, taken: np.ndarray) -> np.ndarray:
+        labels = np.full(len(self.envs), -1, np.int32)
+        for i, env in enumerate(self.envs):
+            if reset[i]:
+                self.drives[i] = self.rng.random() < self.fraction
+            if reset[i] or self.goals[i] is _UNSET:
+                self.goals[i] = route.goal_of(env)
+            if self.goals[i] is not None:
+                grid = None if self.cache is None else self.cache.full_grid(i)
+                labels[i] = route.env_action(env, self.goals[i], grid, self.routes[i])
+        self.counts["labels"] += int((labels >= 0).sum())
+        self.counts["unlabelled"] += int((labels < 0).sum())
+        return labels
+
+    def stats(self) -> dict[str, float]:
+        total = max(self.counts["labels"] + self.counts["unlabelled"], 1)
+        return {"imitation/expert_fraction": self.fraction, "imitation/labelled": self.counts["labels"] / total}
+
+
+def make_expert(kind: str, envs, seed: int, cache, knows_region: bool, time_limit_s: float = 0.5):
+    """The imitation expert ``kind`` ("bot": `BotExpert`, "route": `RouteExpert`)."""
+    if kind == "route":
+        return RouteExpert(envs, seed, cache)
+    return BotExpert(envs, seed=seed, time_limit_s=time_limit_s, cache=None if knows_region else cache,
+                     knows_region=knows_region)

@@ -34,7 +34,7 @@ class SkillSet:
     # order); skills of different architectures: a tuple of their 4 parameter trees
     net: NetworkConfig  # the first skill's (every skill has its memory size: they share one carry)
     view: int
-    obs: str  # "view" (the egocentric partial view) or "full" (the whole grid), as the skills trained
+    obs: str  # "view" (the egocentric partial view), "full" or "grid" (the whole grid), as the skills trained
     act: callable  # (params, carry, image, choice, reset, key, greedy) -> (action, carry, key)
 
     def initial_carry(self, n: int):

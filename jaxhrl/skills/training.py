@@ -25,9 +25,10 @@ from jaxhrl.rl.rollout import RolloutCollector
 from jaxhrl.runs.checkpoint import Checkpointer
 from jaxhrl.runs.scaffold import Run
 from jaxhrl.skills.config import PolicyTrainConfig, image_shape, network_config, read_config
+from jaxhrl.skills import demos
 from jaxhrl.skills.curriculum import Curriculum
 from jaxhrl.skills.evaluation import evaluate
-from jaxhrl.skills.expert import BotExpert
+from jaxhrl.skills.expert import make_expert
 
 
 def build(cfg: PolicyTrainConfig):
@@ -50,6 +51,31 @@ def warm_start(state, cfg: PolicyTrainConfig):
     head = params["params"]["actor_out"]
     head = {**head, "bias": head["bias"].at[int(Actions.pickup)].add(cfg.warm_start.pickup_bias)}
     return state.replace(params={**params, "params": {**params["params"], "actor_out": head}})
+
+
+def clone_demos(cfg: PolicyTrainConfig, run: Run, state, act, host: dict):
+    """Behaviour cloning on offline demonstrations (`demos`); one metrics line and checkpoint at
+    its end, at frames = the demonstrations' frames. Returns (state, frames)."""
+    im = cfg.imitation
+    t0 = time.perf_counter()
+    run.bar.set_description(f"{cfg.name} demonstrations")
+    data = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "demos.npz", cfg.env, im.demo_frames, cfg.seed,
+                                  im.demo_noise, cfg.view, im.demo_workers)
+    generated = time.perf_counter() - t0
+    run.bar.set_description(f"{cfg.name} cloning")
+    state, metrics = demos.clone(state, ActorCritic(network_config(cfg)), data, im.demo_epochs, im.demo_batch,
+                                 cfg.seed)
+    frames = im.demo_frames
+    run.bar.update(frames)
+    last = {"frames": frames, "updates": 0, "fps": round(frames / (time.perf_counter() - t0), 1), "env": cfg.env,
+            "phase": "demonstrations", "bc/generate_s": round(generated, 1),
+            "bc/clone_s": round(time.perf_counter() - t0 - generated, 1), **metrics}
+    ev = evaluate(act, state.params, cfg.env, cfg.eval_episodes, cfg.net.memory, cfg.view, greedy=cfg.eval_greedy,
+                  fast=cfg.fast_obs, obs=cfg.obs)
+    last.update({f"eval/{k}": v for k, v in ev.items()})
+    run.commit(state, {**host, "frames": frames}, last)
+    run.bar.set_description(f"{cfg.name} {cfg.env}")
+    return state, frames
 
 
 def train(cfg: PolicyTrainConfig) -> dict:
@@ -82,9 +108,8 @@ def train(cfg: PolicyTrainConfig) -> dict:
         imitating = frames < cfg.imitation.frames
         expert = None
         if imitating:
-            expert = BotExpert(vec.envs, seed=cfg.seed * 100_003 + updates,
-                               time_limit_s=cfg.imitation.bot_time_limit,
-                               cache=vec.cache if cfg.obs == "view" else None, knows_region=cfg.obs == "full")
+            expert = make_expert(cfg.imitation.expert, vec.envs, cfg.seed * 100_003 + updates, vec.cache,
+                                 knows_region=cfg.obs != "view", time_limit_s=cfg.imitation.bot_time_limit)
             expert.fraction = cfg.imitation.expert_fraction(frames)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
                                      cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates), expert)
@@ -102,6 +127,8 @@ def train(cfg: PolicyTrainConfig) -> dict:
     bc_update = learners.make_bc_update(cfg.imitation, learner) if cfg.imitation.frames else None
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
+    if cfg.imitation.demo_frames and frames == 0:  # the offline phase, once, before anything else
+        state, frames = clone_demos(cfg, run, state, act, host)
     env_id, vec, collector, steps = start(next_env_id(), state, updates)
     last = {}
     t_log, frames_log = time.perf_counter(), frames

@@ -114,3 +114,37 @@ def test_reset_does_not_print(capsys):
 def test_unknown_env_id_is_a_value_error():
     with pytest.raises(ValueError, match="unknown environment"):
         envs.make_env("BabyAI-NoSuchLevel-v0")
+
+
+@pytest.mark.parametrize("env_id,width,height", GRIDS)
+def test_grid_image_pads_any_grid_with_walls_and_keeps_what_is_carried(env_id, width, height):
+    from minigrid.core.world_object import Ball
+
+    env = envs.make_env(env_id)
+    envs.quiet_reset(env, 0)
+    image = envs.grid_image(env, 22)
+    assert image.shape == (22, 22, 3) and image.dtype == np.uint8
+    x, y = env.agent_pos
+    expected = env.grid.encode()
+    expected[x, y] = (OBJECT_TO_IDX["agent"], 0, env.agent_dir)
+    np.testing.assert_array_equal(image[:width, :height], expected)
+    assert (image[width:, :, 0] == OBJECT_TO_IDX["wall"]).all() and (image[:, height:, 0] == OBJECT_TO_IDX["wall"]).all()
+    env.unwrapped.carrying = Ball("purple")
+    cell = envs.grid_image(env, 22)[x, y]
+    assert tuple(cell) == (OBJECT_TO_IDX["agent"], 3, env.agent_dir + 4 * envs.CARRIED_KINDS["ball"])
+    assert cell[2] < envs.GRID_STATE_IDS
+    with pytest.raises(ValueError, match="does not fit"):
+        envs.grid_image(env, min(width, height) - 1)
+
+
+def test_vecenv_grid_images_fast_equal_slow():
+    images = {}
+    for fast in (True, False):
+        vec = VecEnv("BabyAI-GoToImpUnlock-v0", 2, lambda i, e: 100 + 10 * i + e, 22, fast=fast, obs="grid")
+        frames = [vec.reset().image]
+        rng = np.random.default_rng(0)
+        for _ in range(40):
+            frames.append(vec.step(rng.integers(0, 6, 2)).obs.image)
+        images[fast] = np.stack(frames)
+    assert images[True].shape == (41, 2, 22, 22, 3)
+    np.testing.assert_array_equal(images[True], images[False])

@@ -131,3 +131,70 @@ def test_hoisted_lstm_equals_flax_optimized_lstm_cell_with_its_parameters():
     out_carry, out = lstm.apply(params, carry, (x, reset))
     chex.assert_trees_all_close(out, jnp.stack(expected), atol=1e-5)
     chex.assert_trees_all_close(out_carry, expected_carry, atol=1e-5)
+
+
+def _grid_net_inputs(rng, t=3, b=2):
+    from jaxhrl.env import envs
+
+    images = []
+    for i in range(t * b):
+        env = envs.make_env("BabyAI-GoToImpUnlock-v0")
+        envs.quiet_reset(env, i)
+        images.append(envs.grid_image(env, 22))
+    return np.stack(images).reshape(t, b, 22, 22, 3)
+
+
+def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_heading():
+    from jaxhrl.env import envs
+    from jaxhrl.nets.actor_critic import GridEncoder, NetworkConfig
+
+    cfg = NetworkConfig(arch="grid", memory=0, conv=(8, 8, 8), channels=8, goal=16, word_embed=8, head=16,
+                        state_ids=envs.GRID_STATE_IDS)
+    net = ActorCritic(cfg)
+    image = _grid_net_inputs(np.random.default_rng(0))
+    carry = ResetLSTM.initial_carry(2, 0)
+    tokens = np.array([[2, 3, 4, 5], [2, 3, 4, 6]], np.int32)
+    args = (tokens, tokens != 0, np.zeros((3, 2), np.int32), np.zeros((3, 2), bool))
+    params = net.init(jax.random.key(0), carry, image, *args)
+    assert "OptimizedLSTMCell_0" not in params["params"]
+    new_carry, logits, value = net.apply(params, carry, image, *args)
+    chex.assert_shape(logits, (3, 2, 7))
+    chex.assert_shape(value, (3, 2))
+    chex.assert_trees_all_equal_shapes(new_carry, carry)
+    # Frame-wise: with no memory, a frame's output does not depend on the frames before it.
+    _, alone, _ = net.apply(params, carry, image[2:], tokens, tokens != 0, np.zeros((1, 2), np.int32),
+                            np.zeros((1, 2), bool))
+    chex.assert_trees_all_close(alone[0], logits[2], atol=1e-5)
+    # The encoder's last features are the one-hot heading of the agent, read from its cell.
+    enc = GridEncoder(cfg)
+    frames, goal = image.reshape(6, 22, 22, 3), np.zeros((6, 16), np.float32)
+    p = enc.init(jax.random.key(1), frames, goal)
+    feats = enc.apply(p, frames, goal)
+    agent = frames[..., 0] == 10
+    directions = (frames[..., 2] % 4 * agent).sum(axis=(1, 2))
+    np.testing.assert_array_equal(np.argmax(feats[:, -4:], -1), directions)
+
+
+def test_egocentric_window_is_centred_on_the_agent_and_turns_with_it():
+    from jaxhrl.nets.actor_critic import egocentric_window
+
+    grid = np.zeros((1, 9, 9, 3), np.uint8)
+    grid[..., 0] = 1  # empty
+    grid[0, 4, 4] = (10, 0, 0)  # the agent at the centre, facing +x
+    grid[0, 6, 4] = (6, 0, 0)  # a red ball two cells ahead of it
+    grid[0, 4, 3] = (5, 1, 0)  # a green key on its left (-y is left when facing +x)
+    for heading in range(4):
+        turned = np.rot90(grid[0], k=heading).copy()  # the same scene turned with the agent: +x to +y, ...
+        turned[..., 2] = np.where(turned[..., 0] == 10, heading, turned[..., 2])
+        win, direction = egocentric_window(jnp.asarray(turned[None]), 2)
+        win = np.asarray(win[0])
+        assert int(direction[0]) == heading
+        assert tuple(win[2, 2]) == (10, 0, heading)  # (u, v) = (0, 0): the agent
+        assert tuple(win[2, 4]) == (6, 0, 0)  # v = +2: two cells ahead
+        assert tuple(win[1, 2]) == (5, 1, 0)  # u = -1: one to its left
+    # Cells beyond the grid read as 0 ("unseen").
+    corner = np.zeros((1, 5, 5, 3), np.uint8)
+    corner[..., 0] = 1
+    corner[0, 1, 1] = (10, 0, 3)
+    win, _ = egocentric_window(jnp.asarray(corner), 3)
+    assert (np.asarray(win)[0, ..., 0] == 0).any()

@@ -1,6 +1,7 @@
 """The imitation warm start: the bot as a per-step expert, the BC loss/update, and a CLI run."""
 
 import json
+import shutil
 
 import jax
 import numpy as np
@@ -150,3 +151,35 @@ def test_fast_bot_acts_as_minigrids_bot(env_id):
             _, _, terminated, truncated, _ = env.step(taken)
             if terminated or truncated:
                 break
+
+
+@pytest.mark.slow
+def test_whole_grid_skill_imitates_the_route_expert_and_is_a_skill_the_planner_can_load(tmp_path):
+    from jaxhrl.skills.frozen import load_skills
+
+    args = list(TINY)
+    args[args.index("--view") + 1], args[args.index("--net.memory") + 1] = "8", "0"
+    args[args.index("--env") + 1] = "JaxHRL-Goto-1x1-N1-v0"  # 8x8
+    args += ["--obs", "grid", "--net.arch", "grid", "--net.channels", "8",
+             "--imitation.expert", "route", "--imitation.frames", "512", "--imitation.epochs", "1",
+             "--imitation.demo-frames", "256", "--imitation.demo-epochs", "2", "--imitation.demo-batch", "64",
+             "--imitation.demo-workers", "1"]
+    out = run("skills.py", *args, "--frames", "512", "--run-dir", str(tmp_path / "goto"))
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(ln) for ln in (tmp_path / "goto" / "metrics.jsonl").read_text().splitlines()]
+    # Offline cloning first (its own line and checkpoint at the demonstrations' frames), then DAgger.
+    assert [(ln["frames"], ln["phase"]) for ln in lines] == [(256, "demonstrations"), (512, "imitation")]
+    assert lines[0]["bc/demo_frames"] == 256 and len(lines[0]["bc/held_out_curve"]) == 2
+    with np.load(tmp_path / "goto" / "demos.npz") as saved:
+        assert saved["image"].shape == (256, 8, 8, 3) and (saved["action"] >= 0).all()
+    assert lines[-1]["imitation/labelled"] == 1.0  # a route exists in every one-room level
+    assert "imitation/bot_failures" not in lines[-1] and lines[-1]["loss/expert_accuracy"] > 0
+    (tmp_path / "goto" / "demos.npz").unlink()
+    for skill in ("open", "pickup", "unlock"):  # the same run under every skill's name: one skill set
+        shutil.copytree(tmp_path / "goto", tmp_path / skill)
+    skills = load_skills(tmp_path)
+    assert (skills.obs, skills.view) == ("grid", 8)
+    # A grid larger than the canvas is refused with one line, before anything is written.
+    out = run("skills.py", *args, "--env", "BabyAI-GoToImpUnlock-v0", "--run-dir", str(tmp_path / "big"))
+    assert out.returncode == 2 and "does not fit --view 8" in out.stderr and len(out.stderr.splitlines()) == 1
+    assert not (tmp_path / "big").exists()

@@ -1,0 +1,186 @@
+"""A shortest-route expert for a grammar goal, for skills that see the whole grid.
+
+The BabyAI bot replans from scratch at every step (a breadth-first search over its whole map
+and an object search): with the whole grid known that is 80 % of an imitation step's time here,
+and it explores, which an agent that sees everything need not imitate. This expert is a pure
+function of the state (the encoded grid, the agent's pose, what it carries) and the goal, so the
+same state always gets the same action:
+
+* It walks the shortest 4-connected route (breadth-first distances from the cells next to the
+  goal's objects) through empty cells and doors (a closed door is toggled when faced, a locked one
+  only with its key in hand); objects block. Ties go to the cell ahead, then right, then left.
+* goto: face an object of the goal's colour and type. pickup: if carrying something else, drop
+  it on an empty cell in front (turning to find one) first, then face the object and pick it up.
+  open: face the door and toggle it. unlock: fetch the door's key first (a pickup, with a drop if
+  needed), then open the door with it.
+* No route (an object blocks every way, as in UnblockPickup's blocked doors): no label (-1).
+
+Distances depend only on the grid, the goal and what is carried, so they are computed once per
+change of those (``RouteCache``), not per step.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
+
+from jaxhrl.env import grammar
+from jaxhrl.env.grammar import CHOICES, Choice
+
+LEFT, RIGHT, FORWARD, PICKUP, DROP, TOGGLE, DONE = range(7)  # minigrid's Actions
+DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's DIR_TO_VEC
+EMPTY, DOOR, KEY = OBJECT_TO_IDX["empty"], OBJECT_TO_IDX["door"], OBJECT_TO_IDX["key"]
+WALKABLE = (EMPTY, OBJECT_TO_IDX["floor"], OBJECT_TO_IDX["goal"])
+DOOR_OPEN, DOOR_CLOSED, DOOR_LOCKED = 0, 1, 2
+UNREACHABLE = -1
+
+
+def passable(grid: np.ndarray, carrying: tuple[int, int] | None) -> np.ndarray:
+    """[W, H] bool: cells a route may cross (``grid``: ``grid.encode()``, [W, H, 3])."""
+    obj, color, state = grid[..., 0], grid[..., 1], grid[..., 2]
+    doors = obj == DOOR
+    ok = np.isin(obj, WALKABLE) | (doors & (state != DOOR_LOCKED))
+    if carrying is not None and carrying[0] == KEY:
+        ok |= doors & (color == carrying[1])
+    return ok
+
+
+def distances(walk: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """[W, H] int: steps from each cell to the nearest cell next to a ``targets`` cell, through
+    ``walk`` cells (UNREACHABLE elsewhere); 0 on walkable cells beside a target."""
+    w, h = walk.shape
+    dist = np.full((w, h), UNREACHABLE, np.int64)
+    queue = collections.deque()
+    for x, y in np.argwhere(targets):
+        for dx, dy in DIRECTIONS:
+            nx, ny = x + dx, y + dy
+            if 0 <= nx < w and 0 <= ny < h and walk[nx, ny] and dist[nx, ny] == UNREACHABLE:
+                dist[nx, ny] = 0
+                queue.append((nx, ny))
+    while queue:
+        x, y = queue.popleft()
+        d = dist[x, y] + 1
+        for dx, dy in DIRECTIONS:
+            nx, ny = x + dx, y + dy
+            if 0 <= nx < w and 0 <= ny < h and walk[nx, ny] and dist[nx, ny] == UNREACHABLE:
+                dist[nx, ny] = d
+                queue.append((nx, ny))
+    return dist
+
+
+def _turn_towards(direction: int, heading: int) -> int:
+    """The turn that brings ``heading`` closer to ``direction`` (behind: left)."""
+    return RIGHT if direction == (heading + 1) % 4 else LEFT
+
+
+class RouteCache:
+    """Distance maps of one env, kept while its grid, goal and carried object stay the same."""
+
+    def __init__(self):
+        self._key, self._dist = None, None
+
+    def get(self, grid: np.ndarray, targets: np.ndarray, carrying, tag) -> np.ndarray:
+        key = (tag, carrying, grid.tobytes())
+        if key != self._key:
+            self._key, self._dist = key, distances(passable(grid, carrying), targets)
+        return self._dist
+
+
+def approach(grid, pos, heading, targets, carrying, cache: RouteCache | None, tag) -> int:
+    """The next action on the shortest route to face a ``targets`` cell (-1: no route); the
+    caller handles the target being in front."""
+    dist = (cache or RouteCache()).get(grid, targets, carrying, tag)
+    x, y = pos
+    here = dist[x, y]  # the agent's cell is never a wall or an object
+    w, h = targets.shape
+    if here == UNREACHABLE:
+        return -1
+    order = (heading, (heading + 1) % 4, (heading + 3) % 4, (heading + 2) % 4)  # ahead, right, left, behind
+    if here == 0:  # beside a target: turn to face it
+        for d in order[1:]:
+            nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
+            if 0 <= nx < w and 0 <= ny < h and targets[nx, ny]:
+                return _turn_towards(d, heading)
+        return -1
+    for d in order:
+        nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
+        if 0 <= nx < w and 0 <= ny < h and dist[nx, ny] == here - 1:
+            if d != heading:
+                return _turn_towards(d, heading)
+            door_shut = grid[nx, ny, 0] == DOOR and grid[nx, ny, 2] != DOOR_OPEN
+            return TOGGLE if door_shut else FORWARD
+    return -1
+
+
+def action(grid: np.ndarray, pos, heading: int, carrying, choice: Choice | int,
+           cache: RouteCache | None = None) -> int:
+    """The expert's action (-1: none) for the goal ``choice``.
+
+    ``grid``: ``grid.encode()`` [W, H, 3] (no agent in it); ``pos``, ``heading``: the agent's
+    cell and direction; ``carrying``: (object id, colour id) of what it holds, or None.
+    """
+    if isinstance(choice, int):
+        choice = CHOICES[choice]
+    x, y = int(pos[0]), int(pos[1])
+    fx, fy = x + DIRECTIONS[heading][0], y + DIRECTIONS[heading][1]
+    front = tuple(grid[fx, fy]) if 0 <= fx < grid.shape[0] and 0 <= fy < grid.shape[1] else None
+    color = COLOR_TO_IDX[choice.color]
+    if choice.skill == "unlock" and carrying != (KEY, color):
+        return _pickup(grid, (x, y), heading, front, carrying, (KEY, color), cache)
+    if choice.skill in ("open", "unlock"):
+        doors = (grid[..., 0] == DOOR) & (grid[..., 1] == color)
+        if front is not None and front[0] == DOOR and front[1] == color:
+            return DONE if front[2] == DOOR_OPEN else TOGGLE
+        return approach(grid, (x, y), heading, doors, carrying, cache, choice)
+    kind = (OBJECT_TO_IDX[choice.type], color)
+    if choice.skill == "pickup":
+        return _pickup(grid, (x, y), heading, front, carrying, kind, cache)
+    if front is not None and front[:2] == kind:
+        return DONE
+    targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
+    return approach(grid, (x, y), heading, targets, carrying, cache, choice)
+
+
+def _pickup(grid, pos, heading, front, carrying, kind, cache) -> int:
+    if carrying == kind:
+        return DONE
+    if carrying is not None:  # hands full: drop it in front, turning to an empty cell first
+        if front is not None and front[0] == EMPTY:
+            return DROP
+        x, y = pos
+        for d in ((heading + 1) % 4, (heading + 3) % 4):
+            nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
+            if grid[nx, ny, 0] == EMPTY:
+                return _turn_towards(d, heading)
+        return LEFT
+    if front is not None and front[:2] == kind:
+        return PICKUP
+    targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
+    return approach(grid, pos, heading, targets, carrying, cache, ("pickup", kind))
+
+
+_STOCK_SKILLS = {"GoToInstr": "goto", "PickupInstr": "pickup", "OpenInstr": "open"}
+
+
+def goal_of(env) -> int | None:
+    """The grammar goal of ``env``'s instruction: a JaxHRL level's own, or a stock BabyAI GoTo /
+    Pickup / Open of one fully described object (None: anything else)."""
+    instrs = env.unwrapped.instrs
+    if hasattr(instrs, "choice"):
+        return grammar.index(*instrs.choice)
+    skill, desc = _STOCK_SKILLS.get(type(instrs).__name__), getattr(instrs, "desc", None)
+    kind = getattr(desc, "type", None)
+    try:
+        return grammar.index(skill, desc.color, kind) if skill and desc is not None else None
+    except KeyError:  # a colour or type left open, or not in the grammar
+        return None
+
+
+def env_action(env, choice, grid: np.ndarray | None = None, cache: RouteCache | None = None) -> int:
+    """`action` for a minigrid env's current state (``grid``: its ``grid.encode()`` if known)."""
+    u = env.unwrapped
+    grid = u.grid.encode() if grid is None else grid
+    carrying = None if u.carrying is None else tuple(int(v) for v in u.carrying.encode()[:2])
+    return action(grid, u.agent_pos, int(u.agent_dir), carrying, choice, cache)

@@ -1,0 +1,150 @@
+"""Offline demonstrations of the shortest-route expert, and behaviour cloning over them.
+
+The first phase of a whole-grid skill's imitation (``--imitation.demo-frames``): the expert
+(`env.route`) drives ``num_envs`` envs of the level, taking a random move instead of its own with
+probability ``noise`` (its label stays its own), so the demonstrations also cover states just off
+its route, the ones a learner drifts into. Generation runs in ``workers`` processes, each with its
+own seed stream; the set is kept in the run folder (``demos.npz``) so a resumed run does not
+regenerate it. Cloning is several epochs of shuffled minibatches of single frames (the expert
+is Markov and the network has no memory, so frames need not come in sequences), with a held-out
+slice of the set for the accuracy.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import pathlib
+import zlib
+
+import numpy as np
+
+from jaxhrl.env import envs, grammar, route
+
+MOVES = 3  # left, right, forward: the noise moves
+
+
+def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num_envs: int = 32) -> dict:
+    """``frames`` labelled frames (image uint8 [F, canvas, canvas, 3], goal [F], action [F]) of
+    the route expert driving ``env_id`` on training seeds of stream ``seed``; unlabelled states
+    (no route) are skipped, their action drawn at random."""
+    from jaxhrl.env.vecenv import VecEnv
+
+    stream = zlib.crc32(f"demos {env_id}".encode())
+    vec = VecEnv(env_id, num_envs, lambda i, e: envs.train_seed(seed, i, e, stream), canvas, obs="grid")
+    obs = vec.reset()
+    rng = np.random.default_rng(seed)
+    images, goals, actions = [], [], []
+    kept = 0
+    while kept < frames:
+        goal = [route.goal_of(env) for env in vec.envs]
+        label = np.array([route.env_action(env, g, vec.cache.full_grid(i)) for i, (env, g) in
+                          enumerate(zip(vec.envs, goal))], np.int32)
+        ok = label >= 0
+        images.append(obs.image[ok])
+        goals.append(np.array(goal, np.int32)[ok])
+        actions.append(label[ok])
+        kept += int(ok.sum())
+        noisy = (rng.random(num_envs) < noise) | ~ok
+        obs = vec.step(np.where(noisy, rng.integers(0, MOVES, num_envs), label)).obs
+    return {name: np.concatenate(parts)[:frames] for name, parts in
+            (("image", images), ("goal", goals), ("action", actions))}
+
+
+def generate_parallel(env_id: str, frames: int, seed: int, noise: float, canvas: int, workers: int) -> dict:
+    """`generate` split over ``workers`` processes (seeds ``seed * 1000 + k``), concatenated."""
+    if workers <= 1:
+        return generate(env_id, frames, seed * 1000, noise, canvas)
+    shares = [frames // workers + (k < frames % workers) for k in range(workers)]
+    ctx = multiprocessing.get_context("spawn")  # no forked JAX runtime in the workers
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        parts = list(pool.map(generate, [env_id] * workers, shares, [seed * 1000 + k for k in range(workers)],
+                              [noise] * workers, [canvas] * workers))
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+
+def load_or_generate(path: pathlib.Path, env_id: str, frames: int, seed: int, noise: float, canvas: int,
+                     workers: int) -> dict:
+    """The demonstration set at ``path`` if it is the one asked for, else a new one saved there
+    (written to a temporary name first: a kill never leaves half a file under ``path``)."""
+    meta = np.array([env_id, str(frames), str(seed), str(noise), str(canvas), str(max(workers, 1))])
+    if path.exists():
+        with np.load(path) as saved:
+            if saved["meta"].tolist() == meta.tolist():
+                return {key: saved[key] for key in ("image", "goal", "action")}
+    demos = generate_parallel(env_id, frames, seed, noise, canvas, workers)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, meta=meta, **demos)
+    tmp.replace(path)
+    return demos
+
+
+def goal_table() -> tuple[np.ndarray, np.ndarray]:
+    """Tokens and mask [48, L] of every grammar goal: a frame's goal index indexes this table."""
+    tokens, masks = zip(*(envs.tokenize_mission(c.text) for c in grammar.CHOICES))
+    return np.stack(tokens), np.stack(masks)
+
+
+def make_bc_step(network):
+    """Jitted ``step(state, image [B, W, H, 3], goal [B], action [B]) -> (state, metrics)``: one
+    cross-entropy step on single frames; and ``accuracy(params, image, goal, action)``."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from jaxhrl.env import vocab
+    from jaxhrl.nets.actor_critic import ResetLSTM
+
+    tokens, mask = vocab.trim(*goal_table())
+
+    def logits_of(params, image, goal):
+        b = image.shape[0]
+        _, logits, _ = network.apply(params, ResetLSTM.initial_carry(b, network.cfg.memory), image[None],
+                                     tokens, mask, goal[None], jnp.ones((1, b), bool))
+        return logits[0]
+
+    def loss(params, image, goal, action):
+        logits = logits_of(params, image, goal)
+        nll = optax.softmax_cross_entropy_with_integer_labels(logits, action).mean()
+        return nll, (logits.argmax(-1) == action).mean()
+
+    @jax.jit
+    def step(state, image, goal, action):
+        (nll, acc), grads = jax.value_and_grad(loss, has_aux=True)(state.params, image, goal, action)
+        return state.apply_gradients(grads=grads), {"bc/loss": nll, "bc/train_accuracy": acc}
+
+    @jax.jit
+    def accuracy(params, image, goal, action):
+        return loss(params, image, goal, action)[1]
+
+    return step, accuracy
+
+
+def clone(state, network, demos: dict, epochs: int, batch: int, seed: int, held_out: float = 0.05,
+          progress=None):
+    """``epochs`` of behaviour cloning on ``demos``; returns (state, metrics of the last epoch
+    with the held-out accuracy after every epoch)."""
+    import jax
+
+    step, accuracy = make_bc_step(network)
+    n = len(demos["action"])
+    test = max(int(n * held_out), 1)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(n)
+    test_idx, train_idx = order[:test], order[test:]
+    curve, metrics = [], {}
+    for _ in range(epochs):
+        perm = rng.permutation(train_idx)
+        for i in range(0, len(perm) - batch + 1, batch):
+            j = np.sort(perm[i:i + batch])
+            state, metrics = step(state, demos["image"][j], demos["goal"][j], demos["action"][j])
+            if progress is not None:
+                progress(batch)
+        held = [float(accuracy(state.params, demos["image"][test_idx[k:k + 1024]], demos["goal"][test_idx[k:k + 1024]],
+                               demos["action"][test_idx[k:k + 1024]])) * len(test_idx[k:k + 1024])
+                for k in range(0, test, 1024)]
+        curve.append(round(sum(held) / test, 4))
+    out = {k: float(v) for k, v in jax.device_get(metrics).items()}
+    out.update({"bc/held_out_accuracy": curve[-1], "bc/held_out_curve": curve, "bc/demo_frames": n,
+                "bc/epochs": epochs})
+    return state, out

@@ -1,0 +1,48 @@
+"""Named training recipes of `train/skills.py`: the flags that reproduce a shipped skill.
+
+``--recipe NAME`` stands for the recipe's flags for the run's ``--skill``, placed before the
+command's own flags (so any flag given on the command line wins). `expand` does the rewriting;
+the recipes are plain flag lists so that a run folder's config.json shows exactly what ran.
+"""
+
+from __future__ import annotations
+
+
+def _grid(skill: str) -> list[str]:
+    """Whole-grid skills on the skill's 3x3 far level: behaviour cloning on 200k frames of offline
+    demonstrations of the shortest-route expert, 3 epochs, one process generating them (the four
+    skills are meant to run at once on the cores). No online phase: DAgger after cloning lowered
+    every skill's success (docs/skills.md)."""
+    return [
+        "--env", f"JaxHRL-{skill.capitalize()}-3x3-N18-L1-Far-T128-v0",
+        "--obs", "grid", "--view", "22",
+        "--net.arch", "grid", "--net.memory", "0", "--net.channels", "16", "--net.conv", "16", "32", "64",
+        "--imitation.expert", "route", "--imitation.demo-frames", "200000", "--imitation.demo-epochs", "3",
+        "--imitation.demo-workers", "1", "--imitation.frames", "200000", "--frames", "200000",
+        "--eval-episodes", "64", "--log-interval", "51200",
+    ]
+
+
+RECIPES = {"grid": _grid}
+
+
+class RecipeError(ValueError):
+    """An unknown recipe, or --recipe without --skill."""
+
+
+def expand(argv: list[str]) -> list[str]:
+    """``argv`` with ``--recipe NAME`` (or ``--recipe=NAME``) replaced by the recipe's flags."""
+    argv = list(argv)
+    for i, arg in enumerate(argv):
+        if arg == "--recipe" or arg.startswith("--recipe="):
+            name = arg.partition("=")[2] if "=" in arg else (argv[i + 1] if i + 1 < len(argv) else "")
+            rest = argv[:i] + argv[i + (1 if "=" in arg else 2):]
+            break
+    else:
+        return argv
+    if name not in RECIPES:
+        raise RecipeError(f"--recipe must be one of {', '.join(RECIPES)}, got {name!r}")
+    skill = next((rest[j + 1] for j, a in enumerate(rest[:-1]) if a == "--skill"), None)
+    if skill is None:
+        raise RecipeError("--recipe needs --skill")
+    return RECIPES[name](skill) + rest

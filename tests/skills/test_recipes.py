@@ -1,0 +1,23 @@
+import pytest
+
+from jaxhrl.runs import cli
+from jaxhrl.skills import recipes
+from jaxhrl.skills.config import SkillTrainConfig
+
+
+def test_recipe_flags_come_first_so_the_command_line_wins():
+    argv = recipes.expand(["--skill", "pickup", "--recipe", "grid", "--frames", "1000", "--run-dir", "r"])
+    assert "--recipe" not in argv and argv[-6:] == ["--skill", "pickup", "--frames", "1000", "--run-dir", "r"]
+    cfg = cli.parse(SkillTrainConfig, argv)
+    assert (cfg.obs, cfg.view, cfg.net.arch, cfg.net.memory, cfg.imitation.expert) == ("grid", 22, "grid", 0, "route")
+    assert cfg.env == "JaxHRL-Pickup-3x3-N18-L1-Far-T128-v0" and cfg.frames == 1000
+    assert cfg.imitation.demo_frames == 200_000 and cfg.imitation.frames == 200_000
+    assert recipes.expand(["--recipe=grid", "--skill", "goto"])[:2] == ["--env", "JaxHRL-Goto-3x3-N18-L1-Far-T128-v0"]
+    assert recipes.expand(["--skill", "goto"]) == ["--skill", "goto"]
+
+
+@pytest.mark.parametrize("argv,message", [(["--recipe", "nope", "--skill", "goto"], "one of grid"),
+                                          (["--recipe", "grid"], "needs --skill")])
+def test_bad_recipes_are_usage_errors(argv, message):
+    with pytest.raises(recipes.RecipeError, match=message):
+        recipes.expand(argv)
