@@ -133,15 +133,15 @@ def test_hoisted_lstm_equals_flax_optimized_lstm_cell_with_its_parameters():
     chex.assert_trees_all_close(out_carry, expected_carry, atol=1e-5)
 
 
-def _grid_net_inputs(rng, t=3, b=2):
+def _grid_net_inputs(rng, t=3, b=2, canvas=10):
     from jaxhrl.env import envs
 
     images = []
     for i in range(t * b):
-        env = envs.make_env("BabyAI-GoToImpUnlock-v0")
+        env = envs.make_env("BabyAI-GoToObj-v0")  # 8x8, padded to the canvas
         envs.quiet_reset(env, i)
-        images.append(envs.grid_image(env, 22))
-    return np.stack(images).reshape(t, b, 22, 22, 3)
+        images.append(envs.grid_image(env, canvas))
+    return np.stack(images).reshape(t, b, canvas, canvas, 3)
 
 
 def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_heading():
@@ -167,7 +167,7 @@ def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_
     chex.assert_trees_all_close(alone[0], logits[2], atol=1e-5)
     # The encoder's last features are the one-hot heading of the agent, read from its cell.
     enc = GridEncoder(cfg)
-    frames, goal = image.reshape(6, 22, 22, 3), np.zeros((6, 16), np.float32)
+    frames, goal = image.reshape(6, 10, 10, 3), np.zeros((6, 16), np.float32)
     p = enc.init(jax.random.key(1), frames, goal)
     feats = enc.apply(p, frames, goal)
     agent = frames[..., 0] == 10
