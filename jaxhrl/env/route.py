@@ -24,13 +24,13 @@ from __future__ import annotations
 import collections
 
 import numpy as np
-from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
+from minigrid.core.constants import COLOR_TO_IDX, DIR_TO_VEC, OBJECT_TO_IDX
 
 from jaxhrl.env import grammar
 from jaxhrl.env.grammar import CHOICES, Choice
 
 LEFT, RIGHT, FORWARD, PICKUP, DROP, TOGGLE, DONE = range(7)  # minigrid's Actions
-DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's DIR_TO_VEC
+DIRECTIONS = tuple(tuple(int(v) for v in vec) for vec in DIR_TO_VEC)  # headings 0..3: +x, +y, -x, -y
 EMPTY, DOOR, KEY = OBJECT_TO_IDX["empty"], OBJECT_TO_IDX["door"], OBJECT_TO_IDX["key"]
 WALKABLE = (EMPTY, OBJECT_TO_IDX["floor"], OBJECT_TO_IDX["goal"])
 DOOR_OPEN, DOOR_CLOSED, DOOR_LOCKED = 0, 1, 2

@@ -19,7 +19,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from jaxhrl.env import vocab
+from jaxhrl.env import route, vocab
 
 NUM_ACTIONS = 7  # left, right, forward, pickup, drop, toggle, done
 NUM_OBJECT_IDS, NUM_COLOR_IDS, NUM_STATE_IDS = 11, 6, 3  # minigrid's id ranges
@@ -189,7 +189,6 @@ class GridEncoder(nn.Module):
 
 
 AGENT_OBJECT_ID = 10  # minigrid's OBJECT_TO_IDX["agent"]
-_DIR_TO_VEC = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's directions 0..3
 
 
 def window_offsets(radius: int):
@@ -200,7 +199,7 @@ def window_offsets(radius: int):
     side = np.arange(-radius, radius + 1)
     u, v = np.meshgrid(side, side, indexing="ij")
     out = np.zeros((4, len(side), len(side), 2), np.int32)
-    for d, (fx, fy) in enumerate(_DIR_TO_VEC):
+    for d, (fx, fy) in enumerate(route.DIRECTIONS):
         rx, ry = -fy, fx  # the agent's right
         out[d, ..., 0], out[d, ..., 1] = u * rx + v * fx, u * ry + v * fy
     return out

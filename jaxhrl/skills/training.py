@@ -53,7 +53,7 @@ def warm_start(state, cfg: PolicyTrainConfig):
     return state.replace(params={**params, "params": {**params["params"], "actor_out": head}})
 
 
-def clone_demos(cfg: PolicyTrainConfig, run: Run, state, act, host: dict):
+def clone_demos(cfg: PolicyTrainConfig, run: Run, network, state, act, host: dict):
     """Behaviour cloning on offline demonstrations (`demos`); one metrics line and checkpoint at
     its end, at frames = the demonstrations' frames. Returns (state, frames)."""
     im = cfg.imitation
@@ -63,8 +63,7 @@ def clone_demos(cfg: PolicyTrainConfig, run: Run, state, act, host: dict):
                                   im.demo_noise, cfg.view, im.demo_workers)
     generated = time.perf_counter() - t0
     run.bar.set_description(f"{cfg.name} cloning")
-    state, metrics = demos.clone(state, ActorCritic(network_config(cfg)), data, im.demo_epochs, im.demo_batch,
-                                 cfg.seed)
+    state, metrics = demos.clone(state, network, data, im.demo_epochs, im.demo_batch, cfg.seed)
     frames = im.demo_frames
     run.bar.update(frames)
     last = {"frames": frames, "updates": 0, "fps": round(frames / (time.perf_counter() - t0), 1), "env": cfg.env,
@@ -128,7 +127,7 @@ def train(cfg: PolicyTrainConfig) -> dict:
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
     if cfg.imitation.demo_frames and frames == 0:  # the offline phase, once, before anything else
-        state, frames = clone_demos(cfg, run, state, act, host)
+        state, frames = clone_demos(cfg, run, network, state, act, host)
     env_id, vec, collector, steps = start(next_env_id(), state, updates)
     last = {}
     t_log, frames_log = time.perf_counter(), frames
