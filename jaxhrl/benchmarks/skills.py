@@ -1,6 +1,6 @@
 """Skill benchmark: success on each skill's hardest curriculum level and on commanded goals.
 
-Example: python benchmarks/skills.py --skills-dir skills --episodes 200
+Example: python benchmarks/skills.py --skills-dir skills/grid --episodes 200
 For each skill run folder <skills-dir>/<skill> prints success over held-out episodes (a) on the
 skill's hardest curriculum level and (b) commanded inside each test level that can need the skill:
 random achievable goals from states the BabyAI bot reached playing the level's own mission (the
@@ -21,7 +21,7 @@ from jaxhrl.runs import cli
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    skills_dir: pathlib.Path = pathlib.Path("skills")
+    skills_dir: pathlib.Path = pathlib.Path("skills/grid")
     """Folder holding one train/skills.py run folder per skill (goto, open, pickup, unlock)."""
     episodes: int = 200
     """Held-out episodes per measurement."""

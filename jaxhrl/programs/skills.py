@@ -23,9 +23,9 @@ def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
     cfg = cli.resume_or_new(cfg)
     if cfg.env is None and cfg.obs == "full":
         raise cli.UsageError("--obs full needs --env (a curriculum changes the grid size)")
-    if cfg.env is not None:  # without --env the skill's curriculum picks the levels
+    for env_id in filter(None, [cfg.env, *cfg.imitation.demo_envs]):  # no --env: the curriculum's levels
         try:
-            envs.check_env_id(cfg.env)
+            envs.check_env_id(env_id)
         except ValueError as err:
             raise cli.UsageError(str(err)) from None
     cli.check_ranges(cfg)
@@ -53,6 +53,7 @@ def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
 def check_canvas(cfg: PolicyTrainConfig) -> None:
     """With --obs grid, every level the run can meet must fit the --view x --view canvas."""
     ids = [cfg.env] if cfg.env is not None else [s.env_id for scene in levels.SCENES[cfg.skill] for s in scene]
+    ids += list(cfg.imitation.demo_envs)
     for env_id in ids:
         env = envs.make_env(env_id)
         if env.width > cfg.view or env.height > cfg.view:

@@ -217,6 +217,9 @@ class ImitationConfig:
     """Before the online phase: behaviour cloning on this many frames of offline demonstrations
     of the route expert (`skills.demos`; needs --obs grid, --imitation.expert route and --env;
     0: none). They count as frames of the run."""
+    demo_envs: tuple[str, ...] = ()
+    """Levels the demonstrations come from, the frames split equally among them (e.g. the skill's
+    far level and its midway levels of the test levels); none: --env."""
     demo_epochs: int = 4
     """Passes over the demonstrations."""
     demo_noise: float = 0.25

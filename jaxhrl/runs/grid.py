@@ -5,6 +5,10 @@ A run folder is the unit of resumption and of transport: a finished run (its met
 reached the frame budget, or an evaluation-only run has its result.json) is never run again; an
 unfinished one resumes from its checkpoints (the scripts' --resume). On Ray, the folder travels
 to the task as a tar archive and comes back the same way, so the cluster needs no shared disk.
+
+A run folder can also be archived: its small outputs (`SMALL_OUTPUTS`) copied to a folder that
+outlives it, e.g. one kept in the repository while runs/ is not; a finished archive counts as a
+finished run (`finished_dir`).
 """
 
 from __future__ import annotations
@@ -22,8 +26,6 @@ import sys
 import tarfile
 import tempfile
 import threading
-
-import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RESULT = "result.json"  # an evaluation-only run's figures (the script's last stdout line)
@@ -63,6 +65,38 @@ def finished(job: Job, run_dir=None) -> bool:
     if job.frames is None:
         return (run_dir / RESULT).exists()
     return last_metrics(run_dir).get("frames", 0) >= job.frames
+
+
+def finished_dir(job: Job, archive_dir=None) -> pathlib.Path | None:
+    """Where ``job``'s finished outputs are: its run folder, else ``archive_dir``; None when neither."""
+    for run_dir in (job.run_dir, archive_dir):
+        if run_dir is not None and finished(job, run_dir):
+            return pathlib.Path(run_dir)
+    return None
+
+
+# What is worth keeping of a run folder beyond it: a few kB of figures and the configuration, never
+# checkpoints, replay, tensorboard or label caches. The file that makes a run finished comes last,
+# so an archive interrupted between two copies is not taken for a finished run.
+SMALL_OUTPUTS = ("config.json", "metrics.jsonl", RESULT)
+
+
+def copy_atomic(src, dest) -> None:
+    """Copy ``src`` to ``dest`` through a temporary name beside it: a kill leaves the old file or
+    the new one, never half of one."""
+    dest = pathlib.Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dest)
+
+
+def archive(run_dir, archive_dir) -> None:
+    """Copy the `SMALL_OUTPUTS` that ``run_dir`` holds into ``archive_dir``."""
+    run_dir, archive_dir = pathlib.Path(run_dir), pathlib.Path(archive_dir)
+    for name in SMALL_OUTPUTS:
+        if (run_dir / name).exists():
+            copy_atomic(run_dir / name, archive_dir / name)
 
 
 def execute(job: Job, run_dir=None) -> None:
@@ -217,8 +251,3 @@ def run_ray(jobs: list[Job], address: str, ship_code: bool = True, on_done=None)
                 on_done(job)
     finally:
         ray.shutdown()
-
-
-def mean_std(values) -> tuple[float | None, float | None]:
-    values = [v for v in values if v is not None]
-    return (float(np.mean(values)), float(np.std(values))) if values else (None, None)

@@ -63,16 +63,23 @@ def generate_parallel(env_id: str, frames: int, seed: int, noise: float, canvas:
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
-def load_or_generate(path: pathlib.Path, env_id: str, frames: int, seed: int, noise: float, canvas: int,
+def generate_mixture(env_ids: list[str], frames: int, seed: int, noise: float, canvas: int, workers: int) -> dict:
+    """`generate_parallel` on each level of ``env_ids`` in turn, ``frames`` split equally."""
+    shares = [frames // len(env_ids) + (k < frames % len(env_ids)) for k in range(len(env_ids))]
+    parts = [generate_parallel(env_id, share, seed, noise, canvas, workers) for env_id, share in zip(env_ids, shares)]
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+
+def load_or_generate(path: pathlib.Path, env_ids: list[str], frames: int, seed: int, noise: float, canvas: int,
                      workers: int) -> dict:
     """The demonstration set at ``path`` if it is the one asked for, else a new one saved there
     (written to a temporary name first: a kill never leaves half a file under ``path``)."""
-    meta = np.array([env_id, str(frames), str(seed), str(noise), str(canvas), str(max(workers, 1))])
+    meta = np.array([" ".join(env_ids), str(frames), str(seed), str(noise), str(canvas), str(max(workers, 1))])
     if path.exists():
         with np.load(path) as saved:
             if saved["meta"].tolist() == meta.tolist():
                 return {key: saved[key] for key in ("image", "goal", "action")}
-    demos = generate_parallel(env_id, frames, seed, noise, canvas, workers)
+    demos = generate_mixture(env_ids, frames, seed, noise, canvas, workers)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, meta=meta, **demos)
     tmp.replace(path)

@@ -23,7 +23,22 @@ def _grid(skill: str) -> list[str]:
     ]
 
 
-RECIPES = {"grid": _grid}
+def _grid_mix(skill: str) -> list[str]:
+    """The second stage of the whole-grid skills, meant to start from a `grid` run
+    (``--warm-start.run``): 600k frames of demonstrations split equally over the far level and the
+    skill's midway levels of the three test levels (closed and open doors, goals in other rooms,
+    something already carried, other layouts), 2 epochs."""
+    from jaxhrl.env import midway
+
+    levels = [f"JaxHRL-{skill.capitalize()}-3x3-N18-L1-Far-T128-v0"]
+    levels += [midway.env_id(skill, level) for level, (_, _, skills) in midway.TEST_LEVELS.items() if skill in skills]
+    return _grid(skill) + [
+        "--imitation.demo-envs", *levels, "--imitation.demo-frames", "600000", "--imitation.demo-epochs", "2",
+        "--imitation.frames", "600000", "--frames", "600000",
+    ]
+
+
+RECIPES = {"grid": _grid, "grid-mix": _grid_mix}
 
 
 class RecipeError(ValueError):

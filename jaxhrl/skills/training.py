@@ -59,8 +59,8 @@ def clone_demos(cfg: PolicyTrainConfig, run: Run, network, state, act, host: dic
     im = cfg.imitation
     t0 = time.perf_counter()
     run.bar.set_description(f"{cfg.name} demonstrations")
-    data = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "demos.npz", cfg.env, im.demo_frames, cfg.seed,
-                                  im.demo_noise, cfg.view, im.demo_workers)
+    data = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "demos.npz", list(im.demo_envs or [cfg.env]),
+                                  im.demo_frames, cfg.seed, im.demo_noise, cfg.view, im.demo_workers)
     generated = time.perf_counter() - t0
     run.bar.set_description(f"{cfg.name} cloning")
     state, metrics = demos.clone(state, network, data, im.demo_epochs, im.demo_batch, cfg.seed)

@@ -1,4 +1,5 @@
-"""benchmarks/figure4.py: its grid through a real local Ray head, resumption, bad input."""
+"""benchmarks/figure4.py: its grid through a real local Ray head, resumption, bad input, the
+archive that outlives the run folders, and the statistics over seeds."""
 
 import contextlib
 import json
@@ -21,6 +22,10 @@ SCRIPT = str(ROOT / "benchmarks" / "figure4.py")
 # (the evaluation-only bot), on one level. The other methods go through the same code path.
 SUBSET = ["--quick", "--methods", "flat-a2c", "bot", "--levels", "BabyAI-GoToObjMazeOpen-v0"]
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu", **CACHE}
+
+
+def files(folder: pathlib.Path) -> list[str]:
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
 
 
 def _free_port() -> int:
@@ -68,19 +73,22 @@ def ray_head():
 
 @pytest.mark.slow
 def test_quick_grid_through_a_local_ray_head_then_resumes_locally(ray_head, tmp_path):
-    out = subprocess.run([sys.executable, SCRIPT, *SUBSET, "--run-root", str(tmp_path), "--ray", ray_head],
-                         capture_output=True, text=True, env=ENV, timeout=400)
+    archive = tmp_path / "archive"
+    out = subprocess.run([sys.executable, SCRIPT, *SUBSET, "--run-root", str(tmp_path), "--ray", ray_head,
+                          "--archive", str(archive)], capture_output=True, text=True, env=ENV, timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
     figures = json.loads(out.stdout.strip().splitlines()[-1])
     level = figures["BabyAI-GoToObjMazeOpen-v0"]
     assert set(level) == {"flat-a2c", "bot"}
-    assert level["flat-a2c"]["frames"] >= 256 and 0 <= level["flat-a2c"]["success_rate_mean"] <= 1
-    assert level["bot"]["trained"] is False and level["bot"]["return_mean_mean"] is not None
+    assert level["flat-a2c"]["frames"] >= 256 and 0 <= level["flat-a2c"]["success"]["mean"] <= 1
+    assert level["bot"]["trained"] is False and level["bot"]["return"]["mean"] is not None
     run = tmp_path / "BabyAI-GoToObjMazeOpen-v0"
     assert (run / "flat-a2c-s1" / "metrics.jsonl").exists()  # gathered back from the task
     assert any((run / "flat-a2c-s1" / "checkpoints").iterdir())
     for name in ("results.json", "figure4.md", "BabyAI-GoToObjMazeOpen-v0.png"):
-        assert (tmp_path / name).exists(), name
+        assert (tmp_path / name).exists() and (archive / name).exists(), name
+    assert files(archive / "BabyAI-GoToObjMazeOpen-v0") == [
+        "bot-s1/result.json", "flat-a2c-s1/config.json", "flat-a2c-s1/metrics.jsonl"]
 
     # A second call (no Ray) finds every run finished and only rebuilds the outputs.
     before = (run / "flat-a2c-s1" / "metrics.jsonl").read_text()
@@ -126,3 +134,154 @@ def test_finished_and_run_folder_archives(tmp_path):
     assert sorted(p.relative_to(run).as_posix() for p in run.rglob("*")) == [
         "checkpoints", "checkpoints/4", "checkpoints/4/state", "metrics.jsonl"]
     assert experiments.pack(tmp_path / "none") is None
+
+
+def test_bootstrap_interval_of_the_mean_over_seeds():
+    from jaxhrl.benchmarks import figure4
+
+    assert figure4.bootstrap_ci95([0.4]) is None  # one seed: no spread to resample
+    assert figure4.seed_statistics([0.4]) == {"mean": 0.4, "ci95": None, "per_seed": [0.4]}
+    same = figure4.seed_statistics([0.3, 0.3, 0.3])
+    assert same["ci95"][0] == same["ci95"][1] == pytest.approx(0.3)  # identical seeds: zero width
+    spread = figure4.seed_statistics([0.1, 0.5, 0.9])
+    lo, hi = spread["ci95"]
+    assert 0.1 <= lo < spread["mean"] < hi <= 0.9
+    assert figure4.seed_statistics([0.1, 0.5, 0.9]) == spread  # a fixed generator: it repeats
+    curves = figure4.seed_statistics([[0.0, 0.2, 0.6], [0.0, 0.4, 1.0]])  # seeds x points
+    assert curves["mean"] == pytest.approx([0.0, 0.3, 0.8])
+    (lo, hi), mean = curves["ci95"], curves["mean"]
+    assert lo[0] == hi[0] == 0.0 and all(a <= m <= b for a, m, b in zip(lo, mean, hi))
+
+
+def test_frames_to_half_success_is_the_first_logged_point_that_reaches_it():
+    from jaxhrl.benchmarks import figure4
+
+    frames = [0, 100, 200, 300]
+    assert figure4.frames_to_reach(frames, [0.1, 0.49, 0.5, 0.2]) == 200
+    assert figure4.frames_to_reach(frames, [0.6, 0.0, 0.0, 0.0]) == 0
+    assert figure4.frames_to_reach(frames, [0.1, 0.2, 0.3, 0.4]) is None
+
+
+def test_every_method_is_a_valid_command_line_of_its_program():
+    from jaxhrl.benchmarks import figure4
+    from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
+    from jaxhrl.runs import cli
+    from jaxhrl.skills.config import FlatTrainConfig
+
+    cfg = figure4.Figure4Config(quick=True, levels=("BabyAI-GoToObj-v0",)).resolved()
+    parsed = {}
+    for run in figure4.jobs(cfg):
+        method = run.run_dir.name.rsplit("-s", 1)[0]
+        kind = (FlatTrainConfig if run.program == "jaxhrl.programs.flat" else
+                PlannerTrainConfig if figure4.METHODS[method][2] else FixedPlannerConfig)
+        parsed[method] = cli.parse(kind, [*run.args, "--run-dir", str(run.run_dir)])
+    assert set(parsed) == set(figure4.METHODS)
+    assert (parsed["bot-dqn"].teacher, parsed["bot-dqn"].bot_accuracy) == ("bot", 1.0)
+    assert (parsed["dial-dqn"].teacher, parsed["dial-dqn"].bot_accuracy) == ("bot", 0.6)
+
+
+def test_the_archive_is_on_by_default_off_with_quick_and_can_be_turned_off():
+    from jaxhrl.benchmarks import figure4
+    from jaxhrl.runs import cli
+
+    def resolve(*args):
+        return cli.parse(figure4.Figure4Config, list(args)).resolved().archive_root
+
+    assert resolve() == pathlib.Path("docs/figure4")
+    assert resolve("--quick") is None
+    assert resolve("--quick", "--archive", "kept") == pathlib.Path("kept")
+    assert resolve("--archive", "") is None
+
+
+LEVEL = "BabyAI-GoToObj-v0"
+# A tiny grid on one level (methods and seeds given by each test), its runs written by fake_run.
+GRID = ["--levels", LEVEL, "--frames", "512", "--log-interval", "256", "--jobs", "1"]
+SUCCESS = {1: [0.2, 0.6], 2: [0.5, 0.8]}  # per seed, at 256 and 512 frames
+
+
+def fake_run(calls: list):
+    """An `experiments.execute` that writes what a finished run leaves, big files included."""
+
+    def execute(job, run_dir=None):
+        calls.append(job.run_dir)
+        run_dir = pathlib.Path(run_dir or job.run_dir)
+        (run_dir / "checkpoints" / "512").mkdir(parents=True)
+        for name in ("checkpoints/512/state", "replay.npz", "tensorboard", "llm_labels.sqlite", "stdout.log"):
+            (run_dir / name).write_bytes(b"\0" * 64)
+        if job.frames is None:
+            (run_dir / "result.json").write_text('{"success_rate": 1.0, "return_mean": 0.9}\n')
+            return
+        seed = int(job.run_dir.name.rsplit("-s", 1)[1])
+        (run_dir / "config.json").write_text("{}\n")
+        lines = [{"frames": frames, "eval/success_rate": s, "eval/return_mean": s / 2, "fps": 100.0}
+                 for frames, s in zip((256, 512), SUCCESS[seed])]
+        (run_dir / "metrics.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+
+    return execute
+
+
+def figure4_main(*args) -> dict:
+    from jaxhrl.benchmarks import figure4
+
+    return figure4.main([*GRID, *args])
+
+
+def test_finished_runs_are_archived_and_count_as_finished_without_their_run_folders(tmp_path, monkeypatch,
+                                                                                     capsys):
+    from jaxhrl.runs import grid as experiments
+
+    calls = []
+    monkeypatch.setattr(experiments, "execute", fake_run(calls))
+    root, archive = tmp_path / "runs", tmp_path / "archive"
+    where = ["--run-root", str(root), "--archive", str(archive)]
+    figures = figure4_main("--methods", "flat-a2c", "bot", "--seeds", "1", "2", *where)
+    assert len(calls) == 3
+    assert files(archive / LEVEL) == ["bot-s1/result.json", "flat-a2c-s1/config.json",
+                                      "flat-a2c-s1/metrics.jsonl", "flat-a2c-s2/config.json",
+                                      "flat-a2c-s2/metrics.jsonl"]  # no checkpoints, replay, logs, caches
+    assert sorted(p.name for p in archive.iterdir()) == [LEVEL, f"{LEVEL}.png", "figure4.md", "results.json"]
+
+    rows = json.loads((archive / "results.json").read_text())
+    assert rows == json.loads((root / "results.json").read_text())
+    row = next(r for r in rows if r["method"] == "flat-a2c")
+    assert {"level", "method", "frames", "seeds", "success", "return", "frames_to_0.5",
+            "frames_to_0.5_per_seed", "episodes", "paper_return", "curves"} <= set(row)
+    assert (row["level"], row["frames"], row["seeds"], row["paper_return"]) == (LEVEL, 512, [1, 2], None)
+    assert row["success"]["mean"] == pytest.approx(0.7) and row["success"]["per_seed"] == [0.6, 0.8]
+    lo, hi = row["success"]["ci95"]
+    assert 0.6 <= lo <= 0.7 <= hi <= 0.8
+    assert row["return"]["per_seed"] == [0.3, 0.4]
+    assert (row["frames_to_0.5"], row["frames_to_0.5_per_seed"]) == (512, [512, 256])  # mean 0.35 then 0.7
+    curves = row["curves"]
+    assert curves["frames"] == [256, 512] and curves["success"]["per_seed"] == [SUCCESS[1], SUCCESS[2]]
+    assert curves["success"]["mean"] == pytest.approx([0.35, 0.7]) and len(curves["success"]["ci95"]) == 2
+    assert curves["return"]["mean"] == pytest.approx([0.175, 0.35])
+    bot = next(r for r in rows if r["method"] == "bot")
+    assert bot["curves"] is None and bot["success"] == {"mean": 1.0, "ci95": None, "per_seed": [1.0]}
+    assert figures[LEVEL]["flat-a2c"]["success"] == row["success"]
+    assert "curves" not in figures[LEVEL]["flat-a2c"]
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == figures
+
+    # Another day, another machine: runs/ is gone, the archive was kept. Nothing runs again.
+    shutil.rmtree(root)
+    assert figure4_main("--methods", "flat-a2c", "bot", "--seeds", "1", "2", *where) == figures
+    assert len(calls) == 3 and not (root / LEVEL).exists()
+
+
+def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monkeypatch):
+    from jaxhrl.runs import grid as experiments
+
+    calls = []
+    monkeypatch.setattr(experiments, "execute", fake_run(calls))
+    root, archive = tmp_path / "runs", tmp_path / "archive"
+    figure4_main("--methods", "flat-a2c", "--seeds", "1", "--run-root", str(root), "--archive", str(archive))
+    shutil.rmtree(root / LEVEL / "flat-a2c-s1")  # finished only in the archive now
+    figures = figure4_main("--methods", "flat-a2c", "flat-ppo", "bot", "--seeds", "1", "2", "--summary-only",
+                           "--run-root", str(root), "--archive", str(archive))
+    assert len(calls) == 1
+    assert set(figures[LEVEL]) == {"flat-a2c"}  # methods with no finished run are left out
+    assert figures[LEVEL]["flat-a2c"]["seeds"] == [1] and figures[LEVEL]["flat-a2c"]["missing_seeds"] == [2]
+    assert figures[LEVEL]["flat-a2c"]["success"]["ci95"] is None
+    table = (archive / "figure4.md").read_text()
+    assert "| flat-a2c | 1 | 512 |" in table
+    assert f"{LEVEL}/flat-ppo-s2" in table and f"{LEVEL}/bot-s1" in table  # listed as not finished

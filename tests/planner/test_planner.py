@@ -103,7 +103,7 @@ def test_present_choices_follow_the_grid():
 def test_options_give_smdp_transitions(skills):
     gamma, n = 0.9, 4
     vec = VecEnv("BabyAI-GoToObj-v0", n, lambda i, e: envs.train_seed(0, i, e), skills.view,
-                 keep_final_grids=True)
+                 keep_final_grids=True, obs=skills.obs)
     for env in vec.envs:  # short episodes (BabyAI sets max_steps at every reset): time limits are
         def short_reset(*args, _reset=env.reset, _env=env, **kwargs):  # certain however good the skills
             out = _reset(*args, **kwargs)

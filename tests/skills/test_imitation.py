@@ -183,3 +183,19 @@ def test_whole_grid_skill_imitates_the_route_expert_and_is_a_skill_the_planner_c
     out = run("skills.py", *args, "--env", "BabyAI-GoToImpUnlock-v0", "--run-dir", str(tmp_path / "big"))
     assert out.returncode == 2 and "does not fit --view 8" in out.stderr and len(out.stderr.splitlines()) == 1
     assert not (tmp_path / "big").exists()
+    out = run("skills.py", *args, "--imitation.demo-envs", "JaxHRL-Goto-1x1-N1-v0", "BabyAI-GoToImpUnlock-v0",
+              "--run-dir", str(tmp_path / "big"))  # a demonstration level is checked like --env
+    assert out.returncode == 2 and "does not fit --view 8" in out.stderr and not (tmp_path / "big").exists()
+
+
+def test_a_demonstration_mixture_splits_its_frames_equally_over_the_levels_in_order():
+    from minigrid.core.constants import OBJECT_TO_IDX
+
+    from jaxhrl.skills import demos
+
+    mix = demos.generate_mixture(["JaxHRL-Goto-1x1-N1-v0", "JaxHRL-Goto-Midway-GoToObjMazeOpen-T128-v0"], 101,
+                                 seed=3, noise=0.25, canvas=22, workers=1)
+    assert mix["image"].shape == (101, 22, 22, 3) and (mix["action"] >= 0).all()
+    beyond_8x8 = mix["image"][:, 8:, :, 0]  # object ids outside the one-room level's grid: all padding walls
+    wall = OBJECT_TO_IDX["wall"]
+    assert (beyond_8x8[:51] == wall).all() and not (beyond_8x8[51:] == wall).all()

@@ -21,3 +21,12 @@ def test_recipe_flags_come_first_so_the_command_line_wins():
 def test_bad_recipes_are_usage_errors(argv, message):
     with pytest.raises(recipes.RecipeError, match=message):
         recipes.expand(argv)
+
+
+def test_mixture_recipe_demonstrates_on_the_far_level_and_the_skill_s_midway_levels():
+    cfg = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-mix", "--skill", "unlock", "--run-dir", "r"]))
+    assert cfg.imitation.demo_envs == ("JaxHRL-Unlock-3x3-N18-L1-Far-T128-v0",
+                                       "JaxHRL-Unlock-Midway-GoToImpUnlock-T128-v0")  # the only level with locks
+    assert cfg.imitation.demo_frames == cfg.frames == 600_000 and cfg.imitation.demo_epochs == 2
+    goto = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-mix", "--skill", "goto", "--run-dir", "r"]))
+    assert len(goto.imitation.demo_envs) == 4 and goto.env == goto.imitation.demo_envs[0]
