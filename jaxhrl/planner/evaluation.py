@@ -16,7 +16,8 @@ from jaxhrl.teachers import bot as bot_oracle
 
 
 def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_frames: int, gamma: float,
-                     max_parallel: int = 16, key=None, on_step=None, fast: bool = True) -> dict:
+                     max_parallel: int = 16, key=None, on_step=None, fast: bool = True,
+                     mask_achieved: bool = False) -> dict:
     """Episodes with seeds ``eval_seed(0 .. episodes-1)`` (env k plays episodes k, k+E, ...).
 
     Returns success_rate, return_mean, options_mean (options per episode) and
@@ -26,7 +27,7 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
     vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), skills.view, fast=fast,
                  keep_final_grids=True, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, max_option_frames, gamma,
-                          jax.random.key(0) if key is None else key)
+                          jax.random.key(0) if key is None else key, mask_achieved=mask_achieved)
     results, options, achieved = {}, np.zeros(width, np.int64), []
     while len(results) < episodes:
         idx = runner.pending()

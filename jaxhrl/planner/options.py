@@ -49,12 +49,21 @@ def present_choices(grid: np.ndarray) -> np.ndarray:
     return valid if valid.any() else np.ones_like(valid)
 
 
+def unachieved_choices(env, valid: np.ndarray) -> np.ndarray:
+    """``valid`` without the choices whose subgoal already holds in ``env`` (unchanged if that
+    would leave none)."""
+    out = valid & ~np.array([verifiers.achieved(env, c) for c in range(len(valid))])
+    return out if out.any() else valid
+
+
 class OptionRunner:
     """Steps N envs of one level; `pending()` lists the envs that wait for a choice."""
 
     def __init__(self, vec: VecEnv, skills: SkillSet, skill_params, max_option_frames: int,
-                 gamma: float, key, greedy_skills: bool = False, end_on_done: bool = False):
+                 gamma: float, key, greedy_skills: bool = False, end_on_done: bool = False,
+                 mask_achieved: bool = False):
         self.vec, self.skills, self.skill_params = vec, skills, skill_params
+        self.mask_achieved = mask_achieved
         self.max_option_frames, self.gamma, self.key = max_option_frames, gamma, key
         self.greedy = jnp.asarray(greedy_skills)
         self.end_on_done = end_on_done
@@ -71,8 +80,12 @@ class OptionRunner:
 
     def _observe(self, i: int, grid=None) -> PlannerObs:
         grid = self.vec.full_grid(i) if grid is None else grid
-        tokens, mask = envs.tokenize_mission(self.vec.envs[i].mission)
-        return PlannerObs(grid, tokens, mask, present_choices(grid))
+        env = self.vec.envs[i]
+        tokens, mask = envs.tokenize_mission(env.mission)
+        valid = present_choices(grid)
+        if self.mask_achieved:
+            valid = unachieved_choices(env, valid)
+        return PlannerObs(grid, tokens, mask, valid)
 
     def pending(self) -> np.ndarray:
         return np.flatnonzero(self.choice < 0)

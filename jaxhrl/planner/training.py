@@ -148,7 +148,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
     vec = VecEnv(cfg.env, cfg.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), skills.view,
                  episodes=host["episodes"], keep_final_grids=True, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, cfg.max_option_frames, cfg.gamma,
-                          jax.random.fold_in(jax.random.key(cfg.seed + 1), frames))
+                          jax.random.fold_in(jax.random.key(cfg.seed + 1), frames), mask_achieved=cfg.mask_achieved)
     teaching = _Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
     env_frames = np.zeros(cfg.num_envs, np.int64)
@@ -199,7 +199,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 continue
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
             ev = evaluate_planner(greedy_dqn(q_values, state.params, cfg.mask_absent), cfg.env, cfg.eval_episodes,
-                                  skills, cfg.max_option_frames, cfg.gamma)
+                                  skills, cfg.max_option_frames, cfg.gamma, mask_achieved=cfg.mask_achieved)
             last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
             last.update(teaching.pop_stats())

@@ -40,11 +40,12 @@ def main(args=None) -> dict:
     skills = cli.load_run(load_skills, cfg.skills_dir or train_cfg.skills_dir)
     env_id = cfg.env or train_cfg.env
     choose = greedy_dqn(q_values, params, train_cfg.mask_absent)
-    result = evaluate_planner(choose, env_id, cfg.episodes, skills, train_cfg.max_option_frames, train_cfg.gamma)
+    result = evaluate_planner(choose, env_id, cfg.episodes, skills, train_cfg.max_option_frames, train_cfg.gamma,
+                              mask_achieved=train_cfg.mask_achieved)
     if cfg.gif is not None:
         recorder = EpisodeRecorder()
         evaluate_planner(choose, env_id, 1, skills, train_cfg.max_option_frames, train_cfg.gamma,
-                         max_parallel=1, on_step=recorder)
+                         max_parallel=1, on_step=recorder, mask_achieved=train_cfg.mask_achieved)
         recorder.save(cfg.gif)
     line = {"env": env_id, "episodes": cfg.episodes, **result}
     print(json.dumps(line))

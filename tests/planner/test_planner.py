@@ -100,6 +100,25 @@ def test_present_choices_follow_the_grid():
         assert valid[i] == ((c.type, c.color) in kinds), c
 
 
+def test_achieved_subgoals_can_be_masked_but_never_every_choice():
+    from minigrid.core.world_object import Ball
+
+    from jaxhrl.env import verifiers
+    from jaxhrl.planner.options import unachieved_choices
+
+    env = envs.make_env("BabyAI-GoToImpUnlock-v0")
+    envs.quiet_reset(env, 5)
+    env.unwrapped.grid.set(*env.unwrapped.front_pos, Ball("purple"))  # now facing a purple ball
+    valid = present_choices(envs.full_grid(env))
+    masked = unachieved_choices(env, valid)
+    goto_ball = next(i for i, c in enumerate(grammar.CHOICES) if c.text == "go to the purple ball")
+    assert valid[goto_ball] and not masked[goto_ball]
+    assert all(masked[i] == (valid[i] and not verifiers.achieved(env, i)) for i in range(grammar.NUM_CHOICES))
+    only = np.zeros_like(valid)
+    only[goto_ball] = True
+    assert (unachieved_choices(env, only) == only).all()  # a planner always keeps a choice
+
+
 def test_options_give_smdp_transitions(skills):
     gamma, n = 0.9, 4
     vec = VecEnv("BabyAI-GoToObj-v0", n, lambda i, e: envs.train_seed(0, i, e), skills.view,
