@@ -55,19 +55,28 @@ def generate_parallel(env_id: str, frames: int, seed: int, noise: float, canvas:
     """`generate` split over ``workers`` processes (seeds ``seed * 1000 + k``), concatenated."""
     if workers <= 1:
         return generate(env_id, frames, seed * 1000, noise, canvas)
-    shares = [frames // workers + (k < frames % workers) for k in range(workers)]
+    shares = _split(frames, workers)
     ctx = multiprocessing.get_context("spawn")  # no forked JAX runtime in the workers
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         parts = list(pool.map(generate, [env_id] * workers, shares, [seed * 1000 + k for k in range(workers)],
                               [noise] * workers, [canvas] * workers))
+    return _concatenate(parts)
+
+
+def _split(frames: int, parts: int) -> list[int]:
+    """``frames`` in ``parts`` near-equal shares, the larger ones first."""
+    return [frames // parts + (k < frames % parts) for k in range(parts)]
+
+
+def _concatenate(parts: list[dict]) -> dict:
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
 def generate_mixture(env_ids: list[str], frames: int, seed: int, noise: float, canvas: int, workers: int) -> dict:
     """`generate_parallel` on each level of ``env_ids`` in turn, ``frames`` split equally."""
-    shares = [frames // len(env_ids) + (k < frames % len(env_ids)) for k in range(len(env_ids))]
-    parts = [generate_parallel(env_id, share, seed, noise, canvas, workers) for env_id, share in zip(env_ids, shares)]
-    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    shares = _split(frames, len(env_ids))
+    return _concatenate([generate_parallel(env_id, share, seed, noise, canvas, workers)
+                         for env_id, share in zip(env_ids, shares)])
 
 
 def load_or_generate(path: pathlib.Path, env_ids: list[str], frames: int, seed: int, noise: float, canvas: int,

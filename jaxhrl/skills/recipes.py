@@ -8,13 +8,17 @@ the recipes are plain flag lists so that a run folder's config.json shows exactl
 from __future__ import annotations
 
 
+def _far_level(skill: str) -> str:
+    return f"JaxHRL-{skill.capitalize()}-3x3-N18-L1-Far-T128-v0"
+
+
 def _grid(skill: str) -> list[str]:
     """Whole-grid skills on the skill's 3x3 far level: behaviour cloning on 200k frames of offline
     demonstrations of the shortest-route expert, 3 epochs, one process generating them (the four
     skills are meant to run at once on the cores). No online phase: DAgger after cloning lowered
     every skill's success (docs/skills.md)."""
     return [
-        "--env", f"JaxHRL-{skill.capitalize()}-3x3-N18-L1-Far-T128-v0",
+        "--env", _far_level(skill),
         "--obs", "grid", "--view", "22",
         "--net.arch", "grid", "--net.memory", "0", "--net.channels", "16", "--net.conv", "16", "32", "64",
         "--imitation.expert", "route", "--imitation.demo-frames", "200000", "--imitation.demo-epochs", "3",
@@ -30,7 +34,7 @@ def _grid_mix(skill: str) -> list[str]:
     something already carried, other layouts), 2 epochs."""
     from jaxhrl.env import midway
 
-    levels = [f"JaxHRL-{skill.capitalize()}-3x3-N18-L1-Far-T128-v0"]
+    levels = [_far_level(skill)]
     levels += [midway.env_id(skill, level) for level, (_, _, skills) in midway.TEST_LEVELS.items() if skill in skills]
     return _grid(skill) + [
         "--imitation.demo-envs", *levels, "--imitation.demo-frames", "600000", "--imitation.demo-epochs", "2",
