@@ -21,7 +21,7 @@ from jaxhrl.runs import cli
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    skills_dir: pathlib.Path = pathlib.Path("skills")
+    skills_dir: pathlib.Path = pathlib.Path("skills/grid")
     """Folder holding one train/skills.py run folder per skill (goto, open, pickup, unlock)."""
     episodes: int = 200
     """Held-out episodes per measurement."""

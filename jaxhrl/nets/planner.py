@@ -15,10 +15,13 @@ exist, what is carried, where the mission's object is) is per-cell information t
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
+from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 
 from jaxhrl.env import grammar, vocab
 
@@ -39,6 +42,47 @@ class PlannerNetConfig:
     word_embed: int = 32
     hidden: int = 256
     """Units of the two hidden layers of the Q head."""
+    head: Literal["flat", "grounded"] = "grounded"
+    """flat: one output per choice from the pooled grid. grounded: each choice's Q-value also
+    reads the cells of the object or door it names (one small network shared by all choices,
+    given the choice's skill), so what is learnt about "go to the red ball" carries over to
+    every other goal of that skill."""
+    grounded: int = 64
+    """Units of the grounded head's shared per-choice layer."""
+
+
+def _choice_table() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per choice: minigrid type id and colour id of what it names, and its skill's index."""
+    kinds = np.array([OBJECT_TO_IDX[c.type] for c in grammar.CHOICES], np.int32)
+    colors = np.array([COLOR_TO_IDX[c.color] for c in grammar.CHOICES], np.int32)
+    skills = np.array([grammar.SKILLS.index(c.skill) for c in grammar.CHOICES], np.int32)
+    return kinds, colors, skills
+
+
+class GroundedHead(nn.Module):
+    """[B, W, H, C] cell features, [B, D] global features, the grid -> [B, 48] Q-values.
+
+    For choice k: the mean feature of the cells holding the object (or door) k names, whether
+    there is one, whether the agent carries it, whether it carries a key of its colour (what
+    unlocking needs), and k's skill, beside the global features, into one layer shared by all 48 choices. Cells are
+    matched by their ids, so the head works on any grid and any choice that names a present
+    thing."""
+
+    units: int
+
+    @nn.compact
+    def __call__(self, x, features, grid):
+        kinds, colors, skills = (jnp.asarray(a) for a in _choice_table())
+        match = ((grid[..., 0:1] == kinds) & (grid[..., 1:2] == colors)).astype(x.dtype)  # [B, W, H, 48]
+        count = match.sum(axis=(1, 2))  # [B, 48]
+        pooled = jnp.einsum("bwhk,bwhc->bkc", match, x) / jnp.maximum(count, 1.0)[..., None]
+        carried = (grid[..., 4:5] == kinds) & (grid[..., 5:6] == colors)  # only the agent's cell is non-zero
+        key = (grid[..., 4:5] == OBJECT_TO_IDX["key"]) & (grid[..., 5:6] == colors)
+        extra = jnp.stack([count > 0, carried.any(axis=(1, 2)), key.any(axis=(1, 2))], -1).astype(x.dtype)
+        skill = jnp.broadcast_to(jax.nn.one_hot(skills, len(grammar.SKILLS)), (*count.shape, len(grammar.SKILLS)))
+        context = nn.relu(nn.Dense(self.units, name="context")(features))[:, None]
+        per_choice = nn.Dense(self.units, name="choice")(jnp.concatenate([pooled, extra, skill], -1))
+        return nn.Dense(1, name="q")(nn.relu(per_choice + context))[..., 0]
 
 
 class MissionEncoder(nn.Module):
@@ -78,4 +122,7 @@ class PlannerNet(nn.Module):
         pooled = jnp.concatenate([x.max(axis=(1, 2)), x.mean(axis=(1, 2)), goal], axis=-1)
         h = nn.relu(nn.Dense(self.cfg.hidden)(pooled))
         h = nn.relu(nn.Dense(self.cfg.hidden)(h))
-        return nn.Dense(grammar.NUM_CHOICES)(h)
+        q = nn.Dense(grammar.NUM_CHOICES)(h)
+        if self.cfg.head == "grounded":
+            q = q + GroundedHead(self.cfg.grounded)(x, h, grid)
+        return q

@@ -34,7 +34,7 @@ class PlannerTrainConfig:
     """Discount per frame (an option of k frames discounts by gamma^k)."""
     mask_absent: bool = True
     """Never choose goals naming an object or door that is not in the grid."""
-    mask_achieved: bool = False
+    mask_achieved: bool = True
     """Never choose a subgoal that already holds (its option would end after one frame): a
     planner over skills that reach their subgoals reliably otherwise learns to spend the
     episode on such options."""

@@ -5,6 +5,12 @@ Transitions are option-level (SMDP): the target is ``r + bonus + d * Q_target(s'
 ``a* = argmax_a Q_online(s', a)`` over the choices valid in s' (double Q-learning). The teacher's
 bonus is ``lam * mean(skill, colour, type match)`` between the label and the transition's taken
 choice (or, with ``literal``, the paper's variant: the online network's current greedy choice).
+
+With ``margin_weight`` > 0 the labels also enter the loss directly, as in DQfD (Hester et al.,
+2018): on a labelled transition, the large-margin loss ``max_a [Q(s, a) + m (a != label)] -
+Q(s, label)`` over the valid choices asks the labelled choice to beat every other by ``m``. The
+bonus only reaches a choice the planner happened to take; the margin loss also tells it which
+choice it should have taken.
 """
 
 from __future__ import annotations
@@ -48,6 +54,11 @@ class DQNConfig:
     eps_end: float = 0.05
     eps_fraction: float = 0.25
     """Fraction of the frame budget over which epsilon decays linearly."""
+    margin_weight: float = 1.0
+    """Weight of the large-margin loss on labelled transitions (0: the teacher acts only
+    through the bonus, the paper's method)."""
+    margin: float = 0.1
+    """m: how far the labelled choice's Q-value must exceed every other valid choice's."""
 
 
 class DQNState(TrainState):
@@ -95,6 +106,16 @@ def make_q_values(net: PlannerNet):
     return jax.jit(lambda params, grid, tokens, mask, valid: masked(net.apply(params, grid, tokens, mask), valid))
 
 
+def margin_loss(q, valid, label, has_label, margin: float):
+    """Mean over the labelled transitions whose label is a valid choice of
+    ``max_a [Q(s, a) + margin (a != label)] - Q(s, label)`` (0 where there are none)."""
+    lab = jnp.maximum(label, 0)
+    usable = has_label * jnp.take_along_axis(valid, lab[:, None], -1)[:, 0]
+    q_label = jnp.take_along_axis(q, lab[:, None], -1)[:, 0]
+    others = masked(q, valid) + margin * (1.0 - jax.nn.one_hot(lab, q.shape[-1]))
+    return (usable * (others.max(-1) - q_label)).sum() / jnp.maximum(usable.sum(), 1.0)
+
+
 def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
     """Jitted ``update(state, batch, label, has_label, lam, literal) -> (state, metrics)``."""
     matches = jnp.asarray(match_matrix())
@@ -116,8 +137,12 @@ def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
             target = batch.reward + bonus + batch.discount * bootstrap
             q_taken = jnp.take_along_axis(q, batch.action[:, None], -1)[:, 0]
             loss = optax.huber_loss(q_taken, jax.lax.stop_gradient(target), delta=cfg.huber_delta).mean()
-            return loss, {"loss": loss, "q_taken": q_taken.mean(), "bonus": bonus.mean(),
-                          "target": target.mean()}
+            metrics = {"loss": loss, "q_taken": q_taken.mean(), "bonus": bonus.mean(), "target": target.mean()}
+            if cfg.margin_weight > 0:
+                margin = margin_loss(q, batch.valid, label, has_label, cfg.margin)
+                loss = loss + cfg.margin_weight * margin
+                metrics.update(loss=loss, margin_loss=margin)
+            return loss, metrics
 
         grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
         state = state.apply_gradients(grads=grads)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from jaxhrl.env import envs, vocab
+from jaxhrl.env import envs, grammar, vocab
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.teachers import bot as bot_oracle
@@ -17,22 +17,27 @@ from jaxhrl.teachers import bot as bot_oracle
 
 def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_frames: int, gamma: float,
                      max_parallel: int = 16, key=None, on_step=None, fast: bool = True,
-                     mask_achieved: bool = False) -> dict:
+                     mask_achieved: bool = False, oracle_agreement: bool = False) -> dict:
     """Episodes with seeds ``eval_seed(0 .. episodes-1)`` (env k plays episodes k, k+E, ...).
 
     Returns success_rate, return_mean, options_mean (options per episode) and
     subgoal_rate (fraction of options whose verifier fired). ``on_step(runner)`` is called
-    after every frame (the GIF writer uses it)."""
+    after every frame (the GIF writer uses it). ``oracle_agreement`` adds the fraction of
+    decisions where the planner chose what the bot oracle would (exact choice, and the same
+    skill), over the decisions the oracle answers."""
     width = min(episodes, max_parallel)
     vec = VecEnv(env_id, width, lambda i, e: envs.eval_seed(i + e * width), skills.view, fast=fast,
                  keep_final_grids=True, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, max_option_frames, gamma,
                           jax.random.key(0) if key is None else key, mask_achieved=mask_achieved)
-    results, options, achieved = {}, np.zeros(width, np.int64), []
+    results, options, achieved, agree = {}, np.zeros(width, np.int64), [], []
     while len(results) < episodes:
         idx = runner.pending()
         if len(idx):
-            runner.set_choices(idx, choose(runner, idx))
+            choices = choose(runner, idx)
+            if oracle_agreement:
+                agree += _oracle_agreement(runner, idx, choices)
+            runner.set_choices(idx, choices)
         episode_ids = (vec.episodes - 1) * width + np.arange(width)
         for end in runner.step():
             options[end.env] += 1
@@ -45,12 +50,27 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
         if on_step is not None:
             on_step(runner)
     values = [results[e] for e in range(episodes)]
-    return {
+    out = {
         "success_rate": float(np.mean([v[0] for v in values])),
         "return_mean": float(np.mean([v[1] for v in values])),
         "options_mean": float(np.mean([v[2] for v in values])),
         "subgoal_rate": float(np.mean(achieved)) if achieved else 0.0,
     }
+    if oracle_agreement:
+        out["oracle_agreement"] = float(np.mean([a[0] for a in agree])) if agree else 0.0
+        out["oracle_skill_agreement"] = float(np.mean([a[1] for a in agree])) if agree else 0.0
+    return out
+
+
+def _oracle_agreement(runner, idx, choices) -> list[tuple[bool, bool]]:
+    """(same choice, same skill) as the bot oracle, for each decision it answers."""
+    out = []
+    for i, choice in zip(idx, choices):
+        want = bot_oracle.bot_choice(runner.vec.envs[i])
+        if want is not None:
+            got, wanted = grammar.CHOICES[int(choice)], grammar.CHOICES[want]
+            out.append((int(choice) == want, got.skill == wanted.skill))
+    return out
 
 
 def greedy_choices(runner, q_values, params, mask_absent: bool = True):

@@ -26,6 +26,10 @@ class EvalConfig:
     """Also write one episode (held-out seed 0) as an animated GIF here."""
     skills_dir: pathlib.Path | None = None
     """Skills to run the planner with; default: the run's own."""
+    oracle_agreement: bool = False
+    """Also report how often the planner's choice is the BabyAI-bot oracle's (exact and same
+    skill), over the decisions the oracle answers: where a planner's plan differs from the
+    oracle's, beyond what success shows."""
 
 
 def main(args=None) -> dict:
@@ -41,7 +45,7 @@ def main(args=None) -> dict:
     env_id = cfg.env or train_cfg.env
     choose = greedy_dqn(q_values, params, train_cfg.mask_absent)
     result = evaluate_planner(choose, env_id, cfg.episodes, skills, train_cfg.max_option_frames, train_cfg.gamma,
-                              mask_achieved=train_cfg.mask_achieved)
+                              mask_achieved=train_cfg.mask_achieved, oracle_agreement=cfg.oracle_agreement)
     if cfg.gif is not None:
         recorder = EpisodeRecorder()
         evaluate_planner(choose, env_id, 1, skills, train_cfg.max_option_frames, train_cfg.gamma,

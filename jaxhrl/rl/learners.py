@@ -227,6 +227,10 @@ class ImitationConfig:
     the expert's): states just off its route, where a learner drifts."""
     demo_batch: int = 256
     """Frames per cloning step."""
+    demo_lr_decay: bool = False
+    """Clone with a learning rate that falls from the learner's (--ppo.lr or --a2c.lr) to 0 by a
+    cosine over the epochs (fresh Adam moments) instead of the constant one; the online phase
+    keeps its own optimiser."""
     demo_workers: int = 2
     """Processes generating the demonstrations."""
     expert: Literal["bot", "route"] = "bot"

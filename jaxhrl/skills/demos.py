@@ -136,10 +136,20 @@ def make_bc_step(network):
     return step, accuracy
 
 
+def cosine_optimizer(lr: float, max_grad_norm: float, steps: int):
+    """Adam (after gradient clipping) whose learning rate falls from ``lr`` to 0 by a cosine over
+    ``steps``: the last epochs of cloning take small steps, where a constant rate keeps the
+    accuracy jittering around its plateau."""
+    import optax
+
+    return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adam(optax.cosine_decay_schedule(lr, steps)))
+
+
 def clone(state, network, demos: dict, epochs: int, batch: int, seed: int, held_out: float = 0.05,
-          progress=None):
+          progress=None, lr_decay: tuple[float, float] | None = None):
     """``epochs`` of behaviour cloning on ``demos``; returns (state, metrics of the last epoch
-    with the held-out accuracy after every epoch)."""
+    with the held-out accuracy after every epoch). ``lr_decay`` = (lr, max_grad_norm): clone with
+    `cosine_optimizer` instead of ``state``'s optimizer, whose state is handed back untouched."""
     import jax
 
     step, accuracy = make_bc_step(network)
@@ -148,6 +158,10 @@ def clone(state, network, demos: dict, epochs: int, batch: int, seed: int, held_
     rng = np.random.default_rng(seed)
     order = rng.permutation(n)
     test_idx, train_idx = order[:test], order[test:]
+    online = state
+    if lr_decay is not None:
+        tx = cosine_optimizer(*lr_decay, max(epochs * (len(train_idx) // batch), 1))
+        state = state.replace(tx=tx, opt_state=tx.init(state.params))
     curve, metrics = [], {}
     for _ in range(epochs):
         perm = rng.permutation(train_idx)
@@ -160,6 +174,8 @@ def clone(state, network, demos: dict, epochs: int, batch: int, seed: int, held_
                                demos["action"][test_idx[k:k + 1024]])) * len(test_idx[k:k + 1024])
                 for k in range(0, test, 1024)]
         curve.append(round(sum(held) / test, 4))
+    if lr_decay is not None:
+        state = online.replace(params=state.params)
     out = {k: float(v) for k, v in jax.device_get(metrics).items()}
     out.update({"bc/held_out_accuracy": curve[-1], "bc/held_out_curve": curve, "bc/demo_frames": n,
                 "bc/epochs": epochs})

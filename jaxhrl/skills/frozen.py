@@ -18,7 +18,7 @@ import numpy as np
 from jaxhrl.env import grammar, vocab
 from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM
 
-DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills"
+DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills" / "grid"
 GOAL_LEN = 8  # every grammar goal has at most 5 words
 SKILL_OF_CHOICE = np.array([grammar.SKILLS.index(c.skill) for c in grammar.CHOICES], np.int32)
 

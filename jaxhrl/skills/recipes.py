@@ -42,7 +42,13 @@ def _grid_mix(skill: str) -> list[str]:
     ]
 
 
-RECIPES = {"grid": _grid, "grid-mix": _grid_mix}
+def _grid_anneal(skill: str) -> list[str]:
+    """The third stage, meant to start from a `grid-mix` run: the same demonstrations (same seed,
+    so the same set), 3 more epochs with the learning rate annealed to 0 by a cosine."""
+    return _grid_mix(skill) + ["--imitation.demo-epochs", "3", "--imitation.demo-lr-decay"]
+
+
+RECIPES = {"grid": _grid, "grid-mix": _grid_mix, "grid-anneal": _grid_anneal}
 
 
 class RecipeError(ValueError):

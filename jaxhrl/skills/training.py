@@ -63,7 +63,8 @@ def clone_demos(cfg: PolicyTrainConfig, run: Run, network, state, act, host: dic
                                   im.demo_frames, cfg.seed, im.demo_noise, cfg.view, im.demo_workers)
     generated = time.perf_counter() - t0
     run.bar.set_description(f"{cfg.name} cloning")
-    state, metrics = demos.clone(state, network, data, im.demo_epochs, im.demo_batch, cfg.seed)
+    decay = (cfg.learner.lr, cfg.learner.max_grad_norm) if im.demo_lr_decay else None
+    state, metrics = demos.clone(state, network, data, im.demo_epochs, im.demo_batch, cfg.seed, lr_decay=decay)
     frames = im.demo_frames
     run.bar.update(frames)
     last = {"frames": frames, "updates": 0, "fps": round(frames / (time.perf_counter() - t0), 1), "env": cfg.env,

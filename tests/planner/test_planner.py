@@ -159,6 +159,19 @@ def _end(env, reward, discount, terminated=False, truncated=False, frames=3):
     return OptionEnd(env, obs, 1, reward, discount, obs, terminated, truncated, frames, False, 0.0, False)
 
 
+@pytest.mark.slow
+def test_the_bot_planner_agrees_with_the_oracle_and_a_fixed_planner_mostly_does_not(skills):
+    from jaxhrl.planner.evaluation import bot_planner, evaluate_planner
+
+    env_id = "BabyAI-GoToLocal-v0"
+    bot = evaluate_planner(bot_planner(), env_id, 4, skills, 64, 0.99, oracle_agreement=True)
+    assert bot["oracle_agreement"] == 1.0 and bot["oracle_skill_agreement"] == 1.0
+    unlock_red = grammar.index("unlock", "red", "door")  # never what GoToLocal asks for
+    fixed = evaluate_planner(lambda runner, idx: np.full(len(idx), unlock_red), env_id, 2, skills, 8, 0.99,
+                             oracle_agreement=True)
+    assert fixed["oracle_agreement"] == 0.0 and fixed["oracle_skill_agreement"] == 0.0
+
+
 def test_nstep_combines_options_and_flushes_at_episode_end():
     nstep = NStep(2)
     assert nstep.add(_end(0, 1.0, 0.5)) == []
@@ -198,6 +211,71 @@ def test_planner_net_takes_any_grid_size(size):
     q = jax.jit(net.apply)(state.params, jnp.zeros((3, *size, 6), jnp.uint8), jnp.ones((3, 5), jnp.int32),
                            jnp.ones((3, 5), bool))
     assert q.shape == (3, 48)
+
+
+def test_grounded_head_reads_the_cells_a_choice_names():
+    from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
+
+    from jaxhrl.nets.planner import GroundedHead
+
+    grid = np.zeros((1, 9, 7, 6), np.uint8)
+    grid[..., 0] = OBJECT_TO_IDX["empty"]
+    grid[0, 4, 3, :2] = OBJECT_TO_IDX["ball"], COLOR_TO_IDX["red"]
+    grid[0, 2, 5, :2] = OBJECT_TO_IDX["door"], COLOR_TO_IDX["blue"]
+    rng = np.random.default_rng(0)
+    x, features = rng.normal(size=(1, 9, 7, 8)).astype(np.float32), rng.normal(size=(1, 16)).astype(np.float32)
+    head = GroundedHead(16)
+    params = head.init(jax.random.key(0), x, features, grid)
+    apply = jax.jit(head.apply)
+    q = np.asarray(apply(params, x, features, grid))
+    assert q.shape == (1, 48)
+    moved = x.copy()
+    moved[0, 4, 3] += 1.0  # new features on the red ball's cell only
+    changed = set(np.flatnonzero(~np.isclose(np.asarray(apply(params, moved, features, grid))[0], q[0])))
+    assert changed == {grammar.index("goto", "red", "ball"), grammar.index("pickup", "red", "ball")}
+    moved = x.copy()
+    moved[0, 2, 5] += 1.0  # the blue door's cell: its open and unlock choices
+    changed = set(np.flatnonzero(~np.isclose(np.asarray(apply(params, moved, features, grid))[0], q[0])))
+    assert changed == {grammar.index("open", "blue", "door"), grammar.index("unlock", "blue", "door")}
+    carrying = grid.copy()
+    carrying[0, 1, 1, 4:6] = OBJECT_TO_IDX["key"], COLOR_TO_IDX["blue"]  # the agent carries the blue key
+    changed = set(np.flatnonzero(~np.isclose(np.asarray(apply(params, x, features, carrying))[0], q[0])))
+    # Carrying it (goto and pick up the blue key), a key of its colour (every blue choice).
+    assert changed == {i for i, c in enumerate(grammar.CHOICES) if c.color == "blue"}
+
+
+@pytest.mark.parametrize("head", ["flat", "grounded"])
+def test_planner_net_heads_give_48_values(head):
+    net = PlannerNet(PlannerNetConfig(embed=8, cell=8, goal=16, word_embed=8, hidden=32, head=head, grounded=16))
+    state = dqn.init_dqn_state(net, dqn.DQNConfig(), (9, 7, 6), jax.random.key(0))
+    q = jax.jit(net.apply)(state.params, jnp.zeros((3, 9, 7, 6), jnp.uint8), jnp.ones((3, 5), jnp.int32),
+                           jnp.ones((3, 5), bool))
+    assert q.shape == (3, 48) and bool(jnp.isfinite(q).all())
+
+
+def test_margin_loss_asks_the_label_to_beat_every_other_valid_choice():
+    q = jnp.array([[1.0, 0.5, 2.0], [1.0, 0.95, 0.0], [0.0, 0.0, 5.0]])
+    valid = jnp.array([[True, True, False], [True, True, True], [True, True, True]])
+    label = jnp.array([0, 0, 1])
+    # Row 0: choice 2 is invalid, so the label beats the rest by 0.5 >= 0.1: no loss. Row 1: the
+    # runner-up is 0.05 behind, so 0.05 short of the margin. Row 2 has no label.
+    has = jnp.array([1.0, 1.0, 0.0])
+    got = float(dqn.margin_loss(q, valid, label, has, 0.1))
+    assert got == pytest.approx((0.0 + 0.05) / 2, abs=1e-6)
+    assert float(dqn.margin_loss(q, valid, label, jnp.zeros(3), 0.1)) == 0.0
+
+
+def test_dqn_margin_loss_pulls_the_labelled_choice_to_the_top():
+    rng = np.random.default_rng(4)
+    net, cfg = PlannerNet(TINY_PLANNER), dqn.DQNConfig(lr=3e-3, target_tau=0.0, margin_weight=1.0)
+    state = dqn.init_dqn_state(net, cfg, (6, 6, 6), jax.random.key(5))
+    batch = _batch(rng)._replace(reward=np.zeros(16, np.float32), discount=np.zeros(16, np.float32))
+    label = rng.integers(0, 48, 16).astype(np.int32)
+    update = dqn.make_dqn_update(net, cfg)
+    for _ in range(200):
+        state, metrics = update(state, batch, label, np.ones(16, bool), 0.0, False)
+    q = np.asarray(jax.jit(net.apply)(state.params, batch.grid, batch.tokens, batch.mask))
+    assert (q.argmax(-1) == label).mean() > 0.9 and float(metrics["margin_loss"]) < 0.05
 
 
 def _batch(rng, b=16, size=(6, 6)):

@@ -43,11 +43,13 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
     assert json.loads((run_dir / "config.json").read_text())["teacher"] == "bot"  # the saved config won
 
     gif = tmp_path / "episode.gif"
-    out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "3", "--gif", str(gif))
+    out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "3", "--gif", str(gif),
+              "--oracle-agreement")
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["env"] == "BabyAI-GoToObj-v0" and result["episodes"] == 3
     assert 0.0 <= result["success_rate"] <= 1.0 and "return_mean" in result
+    assert 0.0 <= result["oracle_agreement"] <= result["oracle_skill_agreement"] <= 1.0
     from PIL import Image
 
     with Image.open(gif) as image:

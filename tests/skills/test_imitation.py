@@ -199,3 +199,24 @@ def test_a_demonstration_mixture_splits_its_frames_equally_over_the_levels_in_or
     beyond_8x8 = mix["image"][:, 8:, :, 0]  # object ids outside the one-room level's grid: all padding walls
     wall = OBJECT_TO_IDX["wall"]
     assert (beyond_8x8[:51] == wall).all() and not (beyond_8x8[51:] == wall).all()
+
+
+def test_cloning_with_a_decaying_rate_fits_the_demonstrations_and_leaves_the_online_optimiser_alone():
+    from jaxhrl.skills import demos
+
+    net = ActorCritic(TINY_NET)
+    state = agent.init_train_state(net, learners.make_ppo_optimizer(PPO), VIEW, jax.random.key(0))
+    rng = np.random.default_rng(5)
+    n = 256
+    data = {"image": rng.integers(0, 3, (n, VIEW, VIEW, 3)).astype(np.uint8),
+            "goal": rng.integers(0, 48, n).astype(np.int32)}
+    data["action"] = np.full(n, 2, np.int32)  # the expert always moves forward
+    before = jax.tree.map(np.asarray, state.opt_state)
+    cloned, metrics = demos.clone(copy_state(state), net, data, epochs=6, batch=32, seed=1, lr_decay=(3e-3, 0.5))
+    assert cloned.tx is state.tx  # the online phase's optimiser, its moments untouched
+    unchanged = jax.tree.map(lambda a, b: np.array_equal(a, np.asarray(b)), before, cloned.opt_state)
+    assert all(jax.tree.leaves(unchanged))
+    assert metrics["bc/epochs"] == 6 and metrics["bc/train_accuracy"] == 1.0
+    assert metrics["bc/held_out_curve"][-1] == 1.0
+    moved = jax.tree.map(lambda a, b: not np.allclose(a, b), state.params, cloned.params)
+    assert any(jax.tree.leaves(moved))

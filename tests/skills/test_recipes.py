@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 
 from jaxhrl.runs import cli
@@ -30,3 +32,10 @@ def test_mixture_recipe_demonstrates_on_the_far_level_and_the_skill_s_midway_lev
     assert cfg.imitation.demo_frames == cfg.frames == 600_000 and cfg.imitation.demo_epochs == 2
     goto = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-mix", "--skill", "goto", "--run-dir", "r"]))
     assert len(goto.imitation.demo_envs) == 4 and goto.env == goto.imitation.demo_envs[0]
+
+
+def test_anneal_recipe_repeats_the_mixture_with_a_decaying_rate():
+    mix = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-mix", "--skill", "open", "--run-dir", "r"]))
+    cfg = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-anneal", "--skill", "open", "--run-dir", "r"]))
+    assert cfg.imitation.demo_lr_decay and not mix.imitation.demo_lr_decay and cfg.imitation.demo_epochs == 3
+    assert dataclasses.replace(cfg.imitation, demo_epochs=2, demo_lr_decay=False) == mix.imitation
