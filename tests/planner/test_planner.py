@@ -272,7 +272,7 @@ def test_dqn_margin_loss_pulls_the_labelled_choice_to_the_top():
     batch = _batch(rng)._replace(reward=np.zeros(16, np.float32), discount=np.zeros(16, np.float32))
     label = rng.integers(0, 48, 16).astype(np.int32)
     update = dqn.make_dqn_update(net, cfg)
-    for _ in range(200):
+    for _ in range(100):
         state, metrics = update(state, batch, label, np.ones(16, bool), 0.0, False)
     q = np.asarray(jax.jit(net.apply)(state.params, batch.grid, batch.tokens, batch.mask))
     assert (q.argmax(-1) == label).mean() > 0.9 and float(metrics["margin_loss"]) < 0.05
