@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Literal
+from typing import ClassVar, Literal
 
 from jaxhrl.nets.planner import PlannerNetConfig
 from jaxhrl.planner import dqn
@@ -16,6 +16,10 @@ from jaxhrl.teachers.cache import LLMConfig
 
 @dataclasses.dataclass(frozen=True)
 class PlannerTrainConfig:
+    # What a run saved before these options existed ran with (their defaults changed when they
+    # came): a config.json without them is read with these values, so old runs load and resume.
+    KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0}
+
     run_dir: pathlib.Path = pathlib.Path("runs/planner")
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, replay/, config.json and (teacher llm)
     the label cache llm_labels.sqlite."""

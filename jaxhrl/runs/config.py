@@ -77,6 +77,7 @@ RANGES: dict[str, Range] = {
     "t_up": FRACTION,
     "t_down": FRACTION,
     "bonus": NON_NEGATIVE,
+    "margin_weight": NON_NEGATIVE,  # 0: the teacher acts through the bonus only (the paper)
     "bonus_anneal_frames": NON_NEGATIVE,  # 0: no annealing
     "target_period": NON_NEGATIVE,  # 0: Polyak averaging instead
     "target_tau": Range(0, 1),
@@ -194,13 +195,26 @@ def load_json(run_dir) -> dict:
 def load(cls, run_dir):
     """The config saved in ``<run_dir>/config.json``; ConfigError (naming the file) if it is damaged."""
     path = pathlib.Path(run_dir) / "config.json"
-    data = load_json(run_dir)
+    data = with_keys_added(cls, load_json(run_dir))
     try:
         cfg = from_json(cls, data)
         check_ranges(cfg, prefix="", sep="_")
         return cfg
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
+
+
+def with_keys_added(cls, data):
+    """``data`` with ``cls.KEYS_ADDED`` (dotted key -> value; optional) filled in where absent:
+    the values that options added after a run was saved had for it."""
+    for dotted, value in getattr(cls, "KEYS_ADDED", {}).items():
+        *parents, key = dotted.split(".")
+        node = data
+        for name in parents:
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key not in node:
+            node[key] = value
+    return data
 
 
 def resumed(cfg, run_dir):

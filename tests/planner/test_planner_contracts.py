@@ -64,3 +64,19 @@ def test_q_values_mask_invalid_choices():
                                jnp.ones((2, 4), bool), valid)
     chex.assert_shape(q, (2, grammar.NUM_CHOICES))
     np.testing.assert_array_equal(np.asarray(q).argmax(-1), [3, 3])
+
+
+def test_a_run_saved_before_the_new_options_loads_as_it_ran(tmp_path):
+    import json
+
+    from jaxhrl.planner.config import PlannerTrainConfig
+    from jaxhrl.runs import config as run_config
+
+    run_config.save(PlannerTrainConfig(run_dir=tmp_path), tmp_path)
+    assert run_config.load(PlannerTrainConfig, tmp_path).net.head == "grounded"  # today's defaults
+    data = json.loads((tmp_path / "config.json").read_text())
+    del data["mask_achieved"], data["net"]["head"], data["dqn"]["margin_weight"]  # as saved before they existed
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    old = run_config.load(PlannerTrainConfig, tmp_path)
+    assert (old.mask_achieved, old.net.head, old.dqn.margin_weight) == (False, "flat", 0.0)
+    assert old.dqn.lr == PlannerTrainConfig().dqn.lr  # every other key as saved
