@@ -64,9 +64,9 @@ class GroundedHead(nn.Module):
 
     For choice k: the mean feature of the cells holding the object (or door) k names, whether
     there is one, whether the agent carries it, whether it carries a key of its colour (what
-    unlocking needs), and k's skill, beside the global features, into one layer shared by all 48 choices. Cells are
-    matched by their ids, so the head works on any grid and any choice that names a present
-    thing."""
+    unlocking needs), and k's skill, beside the global features, into one layer shared by all
+    48 choices. Cells are matched by their ids, so the head works on any grid and any choice
+    that names a present thing."""
 
     units: int
 
