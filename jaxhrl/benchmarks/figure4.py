@@ -292,6 +292,17 @@ def evaluation_figures(run_dirs: list[pathlib.Path]) -> dict:
             "frames_to_0.5": None, "frames_to_0.5_per_seed": [None] * len(final), "fps_mean": None}
 
 
+def evaluation_episodes(run_dir: pathlib.Path) -> int | None:
+    """Held-out episodes behind a finished run's figures, as the run itself recorded them (its
+    config.json, or an evaluation-only run's result.json): runs made with other
+    --eval-episodes than this summary's are reported with their own."""
+    config = run_dir / "config.json"
+    if config.exists():
+        return json.loads(config.read_text()).get("eval_episodes")
+    result = run_dir / experiments.RESULT
+    return json.loads(result.read_text()).get("episodes") if result.exists() else None
+
+
 def method_row(cfg: Figure4Config, level: str, method: str, found: dict[int, pathlib.Path]) -> dict:
     """The results.json row of ``method`` on ``level`` from its finished runs ({seed: folder})."""
     trained = METHODS[method][2]
@@ -299,10 +310,15 @@ def method_row(cfg: Figure4Config, level: str, method: str, found: dict[int, pat
     final = figures.pop("final")
     return {"level": level, "method": method, "trained": trained,
             "seeds": list(found), "missing_seeds": [s for s in run_seeds(cfg, method) if s not in found],
-            "episodes": cfg.llm_episodes if method == "llm" else cfg.eval_episodes,
+            "episodes": _one_or_all([evaluation_episodes(d) for d in found.values()]),
             "success": seed_statistics([f["eval/success_rate"] for f in final]),
             "return": seed_statistics([f["eval/return_mean"] for f in final]),
             "paper_return": PAPER.get(level, {}).get(method), **figures}
+
+
+def _one_or_all(values: list):
+    """The value all seeds share, else every seed's (in seed order)."""
+    return values[0] if len(set(values)) == 1 else values
 
 
 def summarise(cfg: Figure4Config) -> list[dict]:
@@ -386,8 +402,9 @@ def table(rows: list[dict], missing: list[str] = ()) -> str:
     for row in rows:
         frames = f"{row['frames']:,}" if row["trained"] else "eval only"
         fps = "-" if row["fps_mean"] is None else f"{row['fps_mean']:.0f}"
+        episodes = " / ".join(map(str, row["episodes"])) if isinstance(row["episodes"], list) else row["episodes"]
         lines.append(f"| {row['level']} | {row['method']} | {len(row['seeds'])} | {frames} "
-                     f"| {row['episodes']} | {_interval(row['success'])} | {_interval(row['return'])} "
+                     f"| {episodes} | {_interval(row['success'])} | {_interval(row['return'])} "
                      f"| {_frames_to_half(row)} | {row['paper_return'] or '-'} | {fps} |")
     lines += ["", TABLE_NOTE]
     if missing:

@@ -36,6 +36,8 @@ def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
                                  f"{sequences} sequences of a rollout")
     if cfg.imitation.demo_frames and (cfg.obs != "grid" or cfg.imitation.expert != "route" or cfg.env is None):
         raise cli.UsageError("--imitation.demo-frames needs --obs grid, --imitation.expert route and --env")
+    if cfg.imitation.dagger_frames and not cfg.imitation.demo_frames:
+        raise cli.UsageError("--imitation.dagger-frames needs --imitation.demo-frames (they are cloned together)")
     if cfg.imitation.expert == "route" and cfg.obs == "view":
         raise cli.UsageError("--imitation.expert route needs a whole-grid observation (--obs grid or full)")
     if cfg.obs == "grid":

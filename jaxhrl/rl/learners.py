@@ -233,6 +233,11 @@ class ImitationConfig:
     keeps its own optimiser."""
     demo_workers: int = 2
     """Processes generating the demonstrations."""
+    dagger_frames: int = 0
+    """One round of DAgger with aggregation before cloning: this many frames on the same levels
+    driven by the run's starting policy (the warm start; its actions sampled, as at evaluation),
+    every state labelled by the expert, added to the demonstrations; cloning then runs on both
+    (kept in the run folder as dagger.npz; 0: none)."""
     expert: Literal["bot", "route"] = "bot"
     """bot: the BabyAI bot, knowing what the agent has seen (or, with a whole-grid observation,
     the whole region). route: the shortest-route expert (`env.route`), for a whole-grid

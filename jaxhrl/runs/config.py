@@ -70,6 +70,7 @@ RANGES: dict[str, Range] = {
     "memory": NON_NEGATIVE,  # 0: no LSTM (a policy that sees the whole grid)
     "ImitationConfig.frames": NON_NEGATIVE,  # 0: no imitation
     "demo_frames": NON_NEGATIVE,  # 0: no offline demonstrations
+    "dagger_frames": NON_NEGATIVE,  # 0: cloning on the expert's demonstrations only
     "demo_noise": FRACTION,
     "expert_start": FRACTION,
     "expert_end": FRACTION,

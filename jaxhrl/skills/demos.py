@@ -8,6 +8,12 @@ own seed stream; the set is kept in the run folder (``demos.npz``) so a resumed 
 regenerate it. Cloning is several epochs of shuffled minibatches of single frames (the expert
 is Markov and the network has no memory, so frames need not come in sequences), with a held-out
 slice of the set for the accuracy.
+
+``learner`` turns a generation into one round of DAgger with aggregation: a policy (the run's
+warm start) drives instead of the expert, its actions sampled as at evaluation, and the expert
+labels every state it reaches. Those states (a loop next to a wall, a wrong room) are where a
+cloned policy fails and which the expert's own demonstrations rarely visit; cloning then runs on
+both sets together, so nothing the first set taught is traded for them.
 """
 
 from __future__ import annotations
@@ -24,16 +30,20 @@ from jaxhrl.env import envs, grammar, route
 MOVES = 3  # left, right, forward: the noise moves
 
 
-def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num_envs: int = 32) -> dict:
+def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num_envs: int = 32,
+             learner: tuple | None = None) -> dict:
     """``frames`` labelled frames (image uint8 [F, canvas, canvas, 3], goal [F], action [F]) of
     the route expert driving ``env_id`` on training seeds of stream ``seed``; unlabelled states
-    (no route) are skipped, their action drawn at random."""
+    (no route) are skipped, their action drawn at random. ``learner`` = (network config, params):
+    that policy drives instead (its own seed stream), the expert only labels."""
     from jaxhrl.env.vecenv import VecEnv
 
-    stream = zlib.crc32(f"demos {env_id}".encode())
+    stream = zlib.crc32(f"{'dagger' if learner else 'demos'} {env_id}".encode())
     vec = VecEnv(env_id, num_envs, lambda i, e: envs.train_seed(seed, i, e, stream), canvas, obs="grid")
     obs = vec.reset()
     rng = np.random.default_rng(seed)
+    drive = None if learner is None else _learner_driver(*learner, num_envs, seed)
+    reset = np.ones(num_envs, bool)
     images, goals, actions = [], [], []
     kept = 0
     while kept < frames:
@@ -45,21 +55,48 @@ def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num
         goals.append(np.array(goal, np.int32)[ok])
         actions.append(label[ok])
         kept += int(ok.sum())
-        noisy = (rng.random(num_envs) < noise) | ~ok
-        obs = vec.step(np.where(noisy, rng.integers(0, MOVES, num_envs), label)).obs
+        noisy = rng.random(num_envs) < noise
+        if drive is None:
+            move = np.where(noisy | ~ok, rng.integers(0, MOVES, num_envs), label)
+        else:
+            move = np.where(noisy, rng.integers(0, MOVES, num_envs), drive(obs, reset))
+        step = vec.step(move)
+        obs, reset = step.obs, step.terminated | step.truncated
     return {name: np.concatenate(parts)[:frames] for name, parts in
             (("image", images), ("goal", goals), ("action", actions))}
 
 
-def generate_parallel(env_id: str, frames: int, seed: int, noise: float, canvas: int, workers: int) -> dict:
+def _learner_driver(net_cfg, params, num_envs: int, seed: int):
+    """``drive(obs, reset) -> actions [N]``: the policy's sampled actions; ``reset`` marks the
+    envs whose episode just started (their memory, if the network has one, starts afresh)."""
+    import jax
+
+    from jaxhrl.env import vocab
+    from jaxhrl.nets.actor_critic import ActorCritic, ResetLSTM
+    from jaxhrl.rl import agent
+
+    act = agent.make_act(ActorCritic(net_cfg))
+    state = {"carry": ResetLSTM.initial_carry(num_envs, net_cfg.memory), "key": jax.random.key(seed)}
+
+    def drive(obs, reset):
+        tokens, mask = vocab.trim(obs.tokens, obs.mask)
+        action, _, _, state["carry"], state["key"] = act(params, state["carry"], obs.image, tokens, mask, reset,
+                                                          state["key"], False)
+        return np.asarray(action)
+
+    return drive
+
+
+def generate_parallel(env_id: str, frames: int, seed: int, noise: float, canvas: int, workers: int,
+                      learner: tuple | None = None) -> dict:
     """`generate` split over ``workers`` processes (seeds ``seed * 1000 + k``), concatenated."""
     if workers <= 1:
-        return generate(env_id, frames, seed * 1000, noise, canvas)
+        return generate(env_id, frames, seed * 1000, noise, canvas, learner=learner)
     shares = _split(frames, workers)
     ctx = multiprocessing.get_context("spawn")  # no forked JAX runtime in the workers
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         parts = list(pool.map(generate, [env_id] * workers, shares, [seed * 1000 + k for k in range(workers)],
-                              [noise] * workers, [canvas] * workers))
+                              [noise] * workers, [canvas] * workers, [32] * workers, [learner] * workers))
     return _concatenate(parts)
 
 
@@ -72,23 +109,27 @@ def _concatenate(parts: list[dict]) -> dict:
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
 
-def generate_mixture(env_ids: list[str], frames: int, seed: int, noise: float, canvas: int, workers: int) -> dict:
+def generate_mixture(env_ids: list[str], frames: int, seed: int, noise: float, canvas: int, workers: int,
+                     learner: tuple | None = None) -> dict:
     """`generate_parallel` on each level of ``env_ids`` in turn, ``frames`` split equally."""
     shares = _split(frames, len(env_ids))
-    return _concatenate([generate_parallel(env_id, share, seed, noise, canvas, workers)
+    return _concatenate([generate_parallel(env_id, share, seed, noise, canvas, workers, learner)
                          for env_id, share in zip(env_ids, shares)])
 
 
 def load_or_generate(path: pathlib.Path, env_ids: list[str], frames: int, seed: int, noise: float, canvas: int,
-                     workers: int) -> dict:
+                     workers: int, learner: tuple | None = None, learner_tag: str = "") -> dict:
     """The demonstration set at ``path`` if it is the one asked for, else a new one saved there
-    (written to a temporary name first: a kill never leaves half a file under ``path``)."""
-    meta = np.array([" ".join(env_ids), str(frames), str(seed), str(noise), str(canvas), str(max(workers, 1))])
+    (written to a temporary name first: a kill never leaves half a file under ``path``).
+    ``learner_tag`` names the driving policy (its run and step), so that a set driven by another
+    policy is not taken for this one."""
+    meta = [" ".join(env_ids), str(frames), str(seed), str(noise), str(canvas), str(max(workers, 1))]
+    meta = np.array(meta + ([f"learner {learner_tag}"] if learner is not None else []))
     if path.exists():
         with np.load(path) as saved:
             if saved["meta"].tolist() == meta.tolist():
                 return {key: saved[key] for key in ("image", "goal", "action")}
-    demos = generate_mixture(env_ids, frames, seed, noise, canvas, workers)
+    demos = generate_mixture(env_ids, frames, seed, noise, canvas, workers, learner)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, meta=meta, **demos)
     tmp.replace(path)
@@ -170,13 +211,31 @@ def clone(state, network, demos: dict, epochs: int, batch: int, seed: int, held_
             state, metrics = step(state, demos["image"][j], demos["goal"][j], demos["action"][j])
             if progress is not None:
                 progress(batch)
-        held = [float(accuracy(state.params, demos["image"][test_idx[k:k + 1024]], demos["goal"][test_idx[k:k + 1024]],
-                               demos["action"][test_idx[k:k + 1024]])) * len(test_idx[k:k + 1024])
-                for k in range(0, test, 1024)]
-        curve.append(round(sum(held) / test, 4))
+        curve.append(_accuracy(accuracy, state.params, demos, test_idx))
     if lr_decay is not None:
         state = online.replace(params=state.params)
     out = {k: float(v) for k, v in jax.device_get(metrics).items()}
     out.update({"bc/held_out_accuracy": curve[-1], "bc/held_out_curve": curve, "bc/demo_frames": n,
                 "bc/epochs": epochs})
+    if "learner_driven" in demos:  # the held-out slice split by who drove: the expert, the learner
+        driven = demos["learner_driven"][test_idx]
+        out["bc/held_out_accuracy_expert_driven"] = _accuracy(accuracy, state.params, demos, test_idx[~driven])
+        out["bc/held_out_accuracy_learner_driven"] = _accuracy(accuracy, state.params, demos, test_idx[driven])
     return state, out
+
+
+def _accuracy(accuracy, params, demos: dict, idx: np.ndarray, chunk: int = 1024) -> float | None:
+    """Fraction of the frames ``idx`` of ``demos`` where the policy's likeliest action is the label."""
+    if len(idx) == 0:
+        return None
+    hits = sum(float(accuracy(params, demos["image"][idx[k:k + chunk]], demos["goal"][idx[k:k + chunk]],
+                              demos["action"][idx[k:k + chunk]])) * len(idx[k:k + chunk])
+               for k in range(0, len(idx), chunk))
+    return round(hits / len(idx), 4)
+
+
+def aggregate(expert_driven: dict, learner_driven: dict) -> dict:
+    """One set of both (DAgger's aggregation), with ``learner_driven`` [F] bool marking the second."""
+    both = _concatenate([expert_driven, learner_driven])
+    both["learner_driven"] = np.arange(len(both["action"])) >= len(expert_driven["action"])
+    return both

@@ -48,7 +48,17 @@ def _grid_anneal(skill: str) -> list[str]:
     return _grid_mix(skill) + ["--imitation.demo-epochs", "3", "--imitation.demo-lr-decay"]
 
 
-RECIPES = {"grid": _grid, "grid-mix": _grid_mix, "grid-anneal": _grid_anneal}
+def _grid_dagger(skill: str) -> list[str]:
+    """The DAgger stage, meant to start from a `grid-mix` run: the same demonstrations plus 300k
+    frames driven by that run's policy and labelled by the expert, 2 epochs over both with the
+    learning rate annealed to 0."""
+    return _grid_mix(skill) + [
+        "--imitation.dagger-frames", "300000", "--imitation.demo-lr-decay",
+        "--imitation.frames", "900000", "--frames", "900000",
+    ]
+
+
+RECIPES = {"grid": _grid, "grid-mix": _grid_mix, "grid-anneal": _grid_anneal, "grid-dagger": _grid_dagger}
 
 
 class RecipeError(ValueError):

@@ -59,13 +59,20 @@ def clone_demos(cfg: PolicyTrainConfig, run: Run, network, state, act, host: dic
     im = cfg.imitation
     t0 = time.perf_counter()
     run.bar.set_description(f"{cfg.name} demonstrations")
-    data = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "demos.npz", list(im.demo_envs or [cfg.env]),
-                                  im.demo_frames, cfg.seed, im.demo_noise, cfg.view, im.demo_workers)
+    levels = list(im.demo_envs or [cfg.env])
+    data = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "demos.npz", levels, im.demo_frames, cfg.seed,
+                                  im.demo_noise, cfg.view, im.demo_workers)
+    if im.dagger_frames:
+        learner = (network.cfg, jax.device_get(state.params))
+        driven = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "dagger.npz", levels, im.dagger_frames,
+                                        cfg.seed, 0.0, cfg.view, im.demo_workers, learner,
+                                        learner_tag=str(cfg.warm_start.run or f"initialisation, seed {cfg.seed}"))
+        data = demos.aggregate(data, driven)
     generated = time.perf_counter() - t0
     run.bar.set_description(f"{cfg.name} cloning")
     decay = (cfg.learner.lr, cfg.learner.max_grad_norm) if im.demo_lr_decay else None
     state, metrics = demos.clone(state, network, data, im.demo_epochs, im.demo_batch, cfg.seed, lr_decay=decay)
-    frames = im.demo_frames
+    frames = im.demo_frames + im.dagger_frames
     run.bar.update(frames)
     last = {"frames": frames, "updates": 0, "fps": round(frames / (time.perf_counter() - t0), 1), "env": cfg.env,
             "phase": "demonstrations", "bc/generate_s": round(generated, 1),

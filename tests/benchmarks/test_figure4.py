@@ -209,10 +209,10 @@ def fake_run(calls: list):
         for name in ("checkpoints/512/state", "replay.npz", "tensorboard", "llm_labels.sqlite", "stdout.log"):
             (run_dir / name).write_bytes(b"\0" * 64)
         if job.frames is None:
-            (run_dir / "result.json").write_text('{"success_rate": 1.0, "return_mean": 0.9}\n')
+            (run_dir / "result.json").write_text('{"episodes": 5, "success_rate": 1.0, "return_mean": 0.9}\n')
             return
         seed = int(job.run_dir.name.rsplit("-s", 1)[1])
-        (run_dir / "config.json").write_text("{}\n")
+        (run_dir / "config.json").write_text(json.dumps({"eval_episodes": 4 * seed}) + "\n")
         lines = [{"frames": frames, "eval/success_rate": s, "eval/return_mean": s / 2, "fps": 100.0}
                  for frames, s in zip((256, 512), SUCCESS[seed])]
         (run_dir / "metrics.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
@@ -247,6 +247,7 @@ def test_finished_runs_are_archived_and_count_as_finished_without_their_run_fold
     assert {"level", "method", "frames", "seeds", "success", "return", "frames_to_0.5",
             "frames_to_0.5_per_seed", "episodes", "paper_return", "curves"} <= set(row)
     assert (row["level"], row["frames"], row["seeds"], row["paper_return"]) == (LEVEL, 512, [1, 2], None)
+    assert row["episodes"] == [4, 8]  # as each run recorded it, not this command's --eval-episodes
     assert row["success"]["mean"] == pytest.approx(0.7) and row["success"]["per_seed"] == [0.6, 0.8]
     lo, hi = row["success"]["ci95"]
     assert 0.6 <= lo <= 0.7 <= hi <= 0.8
@@ -258,6 +259,7 @@ def test_finished_runs_are_archived_and_count_as_finished_without_their_run_fold
     assert curves["return"]["mean"] == pytest.approx([0.175, 0.35])
     bot = next(r for r in rows if r["method"] == "bot")
     assert bot["curves"] is None and bot["success"] == {"mean": 1.0, "ci95": None, "per_seed": [1.0]}
+    assert bot["episodes"] == 5
     assert figures[LEVEL]["flat-a2c"]["success"] == row["success"]
     assert "curves" not in figures[LEVEL]["flat-a2c"]
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == figures
@@ -283,5 +285,5 @@ def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monke
     assert figures[LEVEL]["flat-a2c"]["seeds"] == [1] and figures[LEVEL]["flat-a2c"]["missing_seeds"] == [2]
     assert figures[LEVEL]["flat-a2c"]["success"]["ci95"] is None
     table = (archive / "figure4.md").read_text()
-    assert "| flat-a2c | 1 | 512 |" in table
+    assert "| flat-a2c | 1 | 512 | 4 |" in table
     assert f"{LEVEL}/flat-ppo-s2" in table and f"{LEVEL}/bot-s1" in table  # listed as not finished

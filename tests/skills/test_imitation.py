@@ -220,3 +220,33 @@ def test_cloning_with_a_decaying_rate_fits_the_demonstrations_and_leaves_the_onl
     assert metrics["bc/held_out_curve"][-1] == 1.0
     moved = jax.tree.map(lambda a, b: not np.allclose(a, b), state.params, cloned.params)
     assert any(jax.tree.leaves(moved))
+
+
+def test_dagger_frames_are_driven_by_the_learner_and_labelled_by_the_expert():
+    import dataclasses
+
+    from jaxhrl.skills import demos
+    from jaxhrl.skills.config import SkillTrainConfig, network_config
+
+    cfg = SkillTrainConfig(skill="goto", run_dir="r", env="JaxHRL-Goto-1x1-N1-v0", obs="grid", view=8,
+                           net=dataclasses.replace(TINY_NET, arch="grid", memory=0, channels=8))
+    net = ActorCritic(network_config(cfg))
+    state = agent.init_train_state(net, learners.make_ppo_optimizer(PPO), (8, 8), jax.random.key(0))
+    head = state.params["params"]["actor_out"]
+    spin = {**head, "bias": head["bias"].at[0].set(1e4)}  # the learner only ever turns left
+    params = {**state.params, "params": {**state.params["params"], "actor_out": spin}}
+    frames = 32 * 6  # six steps of each of the 32 envs, all inside their first episode
+    driven = demos.generate(cfg.env, frames, seed=3, noise=0.0, canvas=8, learner=(net.cfg, params))
+    expert = demos.generate(cfg.env, frames, seed=3, noise=0.0, canvas=8)
+    assert driven["image"].shape == (frames, 8, 8, 3) and (driven["action"] >= 0).all()
+    # Spinning in place, each env shows at most its 4 headings; the expert walks to its goal.
+    assert len(np.unique(driven["image"].reshape(frames, -1), axis=0)) <= 4 * 32
+    assert len(np.unique(expert["image"].reshape(frames, -1), axis=0)) > 4 * 32
+    assert (driven["action"] != 0).any()  # the labels are the expert's, not the learner's
+
+    both = demos.aggregate(expert, driven)
+    assert both["image"].shape[0] == 2 * frames and both["learner_driven"].sum() == frames
+    assert not both["learner_driven"][:frames].any()
+    _, metrics = demos.clone(state, net, both, epochs=1, batch=32, seed=1, held_out=0.25)
+    assert 0 <= metrics["bc/held_out_accuracy_learner_driven"] <= 1
+    assert 0 <= metrics["bc/held_out_accuracy_expert_driven"] <= 1

@@ -39,3 +39,11 @@ def test_anneal_recipe_repeats_the_mixture_with_a_decaying_rate():
     cfg = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-anneal", "--skill", "open", "--run-dir", "r"]))
     assert cfg.imitation.demo_lr_decay and not mix.imitation.demo_lr_decay and cfg.imitation.demo_epochs == 3
     assert dataclasses.replace(cfg.imitation, demo_epochs=2, demo_lr_decay=False) == mix.imitation
+
+
+def test_dagger_recipe_adds_learner_driven_frames_to_the_mixture():
+    mix = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-mix", "--skill", "pickup", "--run-dir", "r"]))
+    cfg = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-dagger", "--skill", "pickup", "--run-dir", "r"]))
+    assert cfg.imitation.dagger_frames == 300_000 and cfg.imitation.demo_lr_decay
+    assert cfg.frames == cfg.imitation.frames == cfg.imitation.demo_frames + cfg.imitation.dagger_frames
+    assert cfg.imitation.demo_envs == mix.imitation.demo_envs and cfg.imitation.demo_frames == mix.imitation.demo_frames
