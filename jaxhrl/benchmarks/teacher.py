@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import os
 import sys
 import tempfile
 import time
@@ -47,6 +48,8 @@ class Args:
     """Goals the score decoder ranks: achievable, present or all."""
     n_threads: int = 1
     """llama.cpp threads for the embedded backend (1 unless the machine is otherwise idle)."""
+    model_path: str = ""
+    """Embedded backend: a GGUF file to measure instead of SmolLM2-135M from its wheel."""
     base_url: str = ""
     model: str = ""
     structured: str = "json_schema"
@@ -118,7 +121,7 @@ def confusion_lines(table: dict) -> list[str]:
 def run_backend(name: str, args: Args, states, decode: str = "grammar") -> dict:
     from jaxhrl.teachers.cache import LLMConfig, make_llm_teacher, stats_of
 
-    options = {"n_threads": args.n_threads} if name == "embedded" else {
+    options = {"n_threads": args.n_threads, "model_path": args.model_path or None} if name == "embedded" else {
         "base_url": args.base_url, "model": args.model, "structured": args.structured,
         "api_key_env": args.api_key_env}
     config = LLMConfig(compact=not args.verbose_prompt, timeout=args.timeout, queue_size=len(states) + 1,
@@ -155,6 +158,8 @@ def main(argv=None) -> dict:
         cli.fail(f"unknown backend {unknown[0] if unknown else '(none)'}; choose from embedded, openai")
     if "openai" in backends and not (args.base_url and args.model):
         cli.fail("the openai backend needs --base-url and --model")
+    if args.model_path and not os.path.isfile(args.model_path):
+        cli.fail(f"--model-path {args.model_path}: no such file")
     if min(args.states, args.every, args.per_episode) <= 0:
         cli.fail("--states, --every and --per-episode must be positive")
     decodes = [d for d in args.decodes.split(",") if d]

@@ -17,6 +17,7 @@ the replay beside each checkpoint in <run-dir>/replay/ and (teacher llm) the lab
 from __future__ import annotations
 
 import json
+import pathlib
 import sqlite3
 import sys
 
@@ -49,7 +50,10 @@ def validate(cfg):
     uses_llm = cfg.planner == "llm" if fixed else cfg.teacher == "llm"
     if uses_llm and cfg.llm.backend == "openai" and not (cfg.llm.base_url and cfg.llm.model):
         raise cli.UsageError("--llm.backend openai needs --llm.base-url and --llm.model")
-    if uses_llm and cfg.llm.backend == "embedded":
+    if uses_llm and cfg.llm.backend == "embedded" and cfg.llm.model_path is not None:
+        if not pathlib.Path(cfg.llm.model_path).is_file():
+            raise cli.UsageError(f"--llm.model-path {cfg.llm.model_path}: no such file")
+    elif uses_llm and cfg.llm.backend == "embedded":
         from jaxhrl.teachers.backends import smollm2_path
 
         try:

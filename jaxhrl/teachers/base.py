@@ -62,4 +62,4 @@ def make_teacher(kind: str, llm: LLMConfig, run_dir: pathlib.Path, bot_accuracy:
     if llm.backend == "openai":
         return make_llm_teacher(str(run_dir), "openai", llm, base_url=llm.base_url, model=llm.model,
                                 structured=llm.structured, api_key_env=llm.api_key_env)
-    return make_llm_teacher(str(run_dir), "embedded", llm, n_threads=llm.threads)
+    return make_llm_teacher(str(run_dir), "embedded", llm, n_threads=llm.threads, model_path=llm.model_path)

@@ -86,6 +86,7 @@ BAD = [
     (["--frames", "0"], "frames"),
     (["--skills-dir", "/nonexistent"], "skills-dir"),
     (["--llm.backend", "openai"], "base-url"),
+    (["--llm.model-path", "/nonexistent.gguf"], "model-path"),
 ]
 
 
