@@ -27,6 +27,9 @@ class Args:
     """Held-out episodes per measurement."""
     greedy: bool = False
     """Argmax actions instead of sampling them (the planner samples skill actions)."""
+    temperature: float | None = None
+    """Temperature of the sampled actions; default: the skill set's own, as the planner uses it
+    (its skills.json, else 1)."""
 
 
 def main(argv=None) -> dict:
@@ -38,13 +41,20 @@ def main(argv=None) -> dict:
         cli.fail("--episodes must be positive")
     from jaxhrl.env import levels, midway
     from jaxhrl.skills.evaluation import evaluate
+    from jaxhrl.skills.frozen import set_temperature, with_temperature
     from jaxhrl.skills.training import load_policy
+
+    temperature = set_temperature(args.skills_dir) if args.temperature is None else args.temperature
+    if temperature <= 0:
+        cli.fail(f"--temperature must be positive, got {temperature}")
 
     result = {}
     names = list(midway.TEST_LEVELS)
+    print(f"actions sampled at temperature {temperature:g}" if not args.greedy else "greedy actions")
     print(f"{'skill':8s} {'hardest level':38s} {'level':>6s} " + " ".join(f"{n[:15]:>15s}" for n in names))
     for skill, run_dir in runs.items():
         cfg, _, params, act = cli.load_run(load_policy, run_dir)
+        params = with_temperature(params, temperature)
 
         def success(env_id):
             return evaluate(act, params, env_id, args.episodes, cfg.net.memory, cfg.view, args.greedy,

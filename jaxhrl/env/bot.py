@@ -14,6 +14,11 @@ class BotTimeout(BaseException):  # not Exception: the bot must not swallow it
     pass
 
 
+# Callbacks the interpreter runs between any two bytecodes and whose exceptions it swallows
+# (JAX frees device buffers from a gc callback).
+SWALLOWING_CALLBACKS = frozenset({"_xla_gc_callback"})
+
+
 @contextlib.contextmanager
 def time_limit(seconds: float):
     """Raise BotTimeout if the body runs longer than ``seconds`` (SIGALRM: main thread only)."""
@@ -22,6 +27,8 @@ def time_limit(seconds: float):
         # Re-armed before raising: if the exception lands somewhere that swallows it (a GC or
         # __del__ callback prints "Exception ignored" and carries on), it fires again shortly.
         signal.setitimer(signal.ITIMER_REAL, 0.05)
+        if frame is not None and frame.f_code.co_name in SWALLOWING_CALLBACKS:
+            return  # raising there would only print a traceback; the re-armed alarm lands next
         raise BotTimeout
 
     old = signal.signal(signal.SIGALRM, handler)

@@ -18,7 +18,8 @@ from jaxhrl.teachers.cache import LLMConfig
 class PlannerTrainConfig:
     # What a run saved before these options existed ran with (their defaults changed when they
     # came): a config.json without them is read with these values, so old runs load and resume.
-    KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0}
+    KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
+                                  "skill_temperature": 1.0}
 
     run_dir: pathlib.Path = pathlib.Path("runs/planner")
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, replay/, config.json and (teacher llm)
@@ -62,6 +63,9 @@ class PlannerTrainConfig:
     naming an object on the grid (seeded by --seed and the state, so runs repeat)."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (train/skills.py run folders)."""
+    skill_temperature: float | None = None
+    """Temperature of the skills' sampled actions; default: the skill set's own (its skills.json,
+    else 1)."""
     log_interval: int = 20_000
     """Frames between log lines; each comes with a greedy held-out evaluation and a checkpoint."""
     eval_episodes: int = 32
@@ -85,6 +89,9 @@ class FixedPlannerConfig:
     """Held-out evaluation episodes."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (skill run folders)."""
+    skill_temperature: float | None = None
+    """Temperature of the skills' sampled actions; default: the skill set's own (its skills.json,
+    else 1)."""
     max_option_frames: int = 64
     """Frames after which an option that has not reached its subgoal is ended."""
     query_interval: int = 160

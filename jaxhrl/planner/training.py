@@ -127,7 +127,7 @@ def bonus_scale(cfg: PlannerTrainConfig, frames: int) -> float:
 def train(cfg: PlannerTrainConfig) -> dict:
     """Train until ``cfg.frames``; returns the last metrics line."""
     run_dir = pathlib.Path(cfg.run_dir)
-    skills = load_skills(cfg.skills_dir)
+    skills = load_skills(cfg.skills_dir, cfg.skill_temperature)
     net, state, q_values, update = build(cfg)
     run = Run(cfg, desc=f"planner {cfg.teacher} {cfg.env}", sidecar="replay")
     fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None}

@@ -26,6 +26,9 @@ class EvalConfig:
     """Also write one episode (held-out seed 0) as an animated GIF here."""
     skills_dir: pathlib.Path | None = None
     """Skills to run the planner with; default: the run's own."""
+    skill_temperature: float | None = None
+    """Temperature of the skills' sampled actions; default: the run's own (or, if it took the
+    skill set's, that set's)."""
     oracle_agreement: bool = False
     """Also report how often the planner's choice is the BabyAI-bot oracle's (exact and same
     skill), over the decisions the oracle answers: where a planner's plan differs from the
@@ -41,7 +44,8 @@ def main(args=None) -> dict:
     from jaxhrl.skills.frozen import load_skills
 
     train_cfg, params, q_values = cli.load_run(load_planner, cfg.run_dir)
-    skills = cli.load_run(load_skills, cfg.skills_dir or train_cfg.skills_dir)
+    temperature = train_cfg.skill_temperature if cfg.skill_temperature is None else cfg.skill_temperature
+    skills = cli.load_run(load_skills, cfg.skills_dir or train_cfg.skills_dir, temperature)
     env_id = cfg.env or train_cfg.env
     choose = greedy_dqn(q_values, params, train_cfg.mask_absent)
     result = evaluate_planner(choose, env_id, cfg.episodes, skills, train_cfg.max_option_frames, train_cfg.gamma,

@@ -86,7 +86,7 @@ def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
     from jaxhrl.skills.frozen import load_skills
     from jaxhrl.teachers.base import make_teacher
 
-    skills = load_skills(cfg.skills_dir)
+    skills = load_skills(cfg.skills_dir, cfg.skill_temperature)
     max_option_frames = cfg.max_option_frames
     teacher = None
     if cfg.planner == "bot":

@@ -9,6 +9,7 @@ step. The parameters are plain arrays passed in, never given to an optimiser: sk
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 
 import jax
@@ -36,6 +37,7 @@ class SkillSet:
     view: int
     obs: str  # "view" (the egocentric partial view), "full" or "grid" (the whole grid), as the skills trained
     act: callable  # (params, carry, image, choice, reset, key, greedy) -> (action, carry, key)
+    temperature: float = 1.0  # of the sampled actions, already folded into params (`with_temperature`)
 
     def initial_carry(self, n: int):
         return ResetLSTM.initial_carry(n, self.net.memory)
@@ -84,9 +86,33 @@ def make_mixed_skill_act(networks):
     return jax.jit(act)
 
 
-def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
+SET_FILE = "skills.json"  # a skill set's own settings, beside its four run folders
+
+
+def set_temperature(skills_dir) -> float:
+    """The temperature the skills of ``skills_dir`` act with: its skills.json's "temperature"
+    (chosen by measurement for that set), else 1 (the trained policy as it is)."""
+    path = pathlib.Path(skills_dir) / SET_FILE
+    if not path.exists():
+        return 1.0
+    return float(json.loads(path.read_text()).get("temperature", 1.0))
+
+
+def with_temperature(params: dict, temperature: float) -> dict:
+    """A policy's parameters with its action logits divided by ``temperature`` (the logits are
+    the output of the ``actor_out`` layer, so scaling its weights and bias is exact): below 1,
+    sampling keeps to the likeliest actions, where a memoryless policy's rare wrong moves (and
+    a greedy one's loops) break episodes."""
+    if temperature == 1.0:
+        return params
+    head = {k: v / temperature for k, v in params["params"]["actor_out"].items()}
+    return {**params, "params": {**params["params"], "actor_out": head}}
+
+
+def load_skills(skills_dir=DEFAULT_SKILLS_DIR, temperature: float | None = None) -> SkillSet:
     """Load ``<skills_dir>/{goto,open,pickup,unlock}`` (skill run folders): networks and
-    parameters only, no optimiser."""
+    parameters only, no optimiser. ``temperature``: of the skills' sampled actions; None: the
+    set's own (`set_temperature`)."""
     from jaxhrl.runs.checkpoint import Checkpointer  # orbax: imported only when loading
     from jaxhrl.skills.config import network_config, read_config
 
@@ -97,16 +123,17 @@ def load_skills(skills_dir=DEFAULT_SKILLS_DIR) -> SkillSet:
     configs = [read_config(skills_dir / s) for s in grammar.SKILLS]
     if len({(cfg.view, cfg.obs, cfg.net.memory) for cfg in configs}) != 1:
         raise ValueError("the four skills must share one view size, observation and memory size")
+    temperature = set_temperature(skills_dir) if temperature is None else temperature
     params = []
     for skill in grammar.SKILLS:
         checkpointer = Checkpointer(skills_dir / skill / "checkpoints")
-        params.append(checkpointer.restore_params())
+        params.append(with_temperature(checkpointer.restore_params(), temperature))
         checkpointer.close()
     nets = [network_config(cfg) for cfg in configs]
     view, obs = configs[0].view, configs[0].obs
     if len(set(nets)) > 1:
         params = tuple(jax.device_put(jax.tree.map(np.asarray, p)) for p in params)
-        return SkillSet(params, nets[0], view, obs, make_mixed_skill_act([ActorCritic(n) for n in nets]))
+        return SkillSet(params, nets[0], view, obs, make_mixed_skill_act([ActorCritic(n) for n in nets]), temperature)
     # numpy, then one transfer: an eager jnp.stack per leaf compiles a kernel per leaf shape.
     stacked = jax.device_put(jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *params))
-    return SkillSet(stacked, nets[0], view, obs, make_skill_act(ActorCritic(nets[0])))
+    return SkillSet(stacked, nets[0], view, obs, make_skill_act(ActorCritic(nets[0])), temperature)

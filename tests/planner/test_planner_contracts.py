@@ -76,7 +76,9 @@ def test_a_run_saved_before_the_new_options_loads_as_it_ran(tmp_path):
     assert run_config.load(PlannerTrainConfig, tmp_path).net.head == "grounded"  # today's defaults
     data = json.loads((tmp_path / "config.json").read_text())
     del data["mask_achieved"], data["net"]["head"], data["dqn"]["margin_weight"]  # as saved before they existed
+    del data["skill_temperature"]
     (tmp_path / "config.json").write_text(json.dumps(data))
     old = run_config.load(PlannerTrainConfig, tmp_path)
     assert (old.mask_achieved, old.net.head, old.dqn.margin_weight) == (False, "flat", 0.0)
+    assert old.skill_temperature == 1.0  # the skills acted as trained, whatever their set says now
     assert old.dqn.lr == PlannerTrainConfig().dqn.lr  # every other key as saved

@@ -56,3 +56,21 @@ def test_skills_of_different_memory_sizes_are_refused(tmp_path):
         _skill_folder(tmp_path, s, dataclasses.replace(SMALL, memory=32 if s == "goto" else 16), i)
     with pytest.raises(ValueError, match="memory"):
         frozen.load_skills(tmp_path)
+
+
+def test_a_skill_set_acts_at_its_own_temperature_unless_told_another(tmp_path):
+    params = {s: _skill_folder(tmp_path, s, SMALL, i) for i, s in enumerate(grammar.SKILLS)}
+    assert frozen.load_skills(tmp_path).temperature == 1.0  # no skills.json: the policies as trained
+    (tmp_path / frozen.SET_FILE).write_text('{"temperature": 0.5}')
+    skills = frozen.load_skills(tmp_path)
+    assert skills.temperature == 0.5 and frozen.load_skills(tmp_path, 2.0).temperature == 2.0
+    image = jax.random.randint(jax.random.key(5), (2, VIEW, VIEW, 3), 0, 3).astype(jnp.uint8)
+    tokens, mask = frozen._goal_table()
+    goal, reset = np.array([[grammar.index("goto", "red", "ball")] * 2], np.int32), np.ones((1, 2), bool)
+
+    def logits(p):
+        return ActorCritic(SMALL).apply(p, ResetLSTM.initial_carry(2, 16), image[None], tokens, mask, goal, reset)[1]
+
+    cooled = jax.tree.map(lambda leaf: leaf[0], skills.params)  # goto's, as loaded
+    np.testing.assert_allclose(logits(cooled), logits(params["goto"]) / 0.5, rtol=1e-5, atol=1e-5)
+    assert frozen.with_temperature(params["goto"], 1.0) is params["goto"]
