@@ -51,7 +51,8 @@ def _grid_anneal(skill: str) -> list[str]:
 def _grid_dagger(skill: str) -> list[str]:
     """The DAgger stage, meant to start from a `grid-mix` run: the same demonstrations plus 300k
     frames driven by that run's policy and labelled by the expert, 2 epochs over both with the
-    learning rate annealed to 0."""
+    learning rate annealed to 0. Measured on all four skills: no better than its start
+    (docs/skills.md), so not what the shipped set ran."""
     return _grid_mix(skill) + [
         "--imitation.dagger-frames", "300000", "--imitation.demo-lr-decay",
         "--imitation.frames", "900000", "--frames", "900000",
