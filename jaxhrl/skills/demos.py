@@ -11,9 +11,10 @@ slice of the set for the accuracy.
 
 ``learner`` turns a generation into one round of DAgger with aggregation: a policy (the run's
 warm start) drives instead of the expert, its actions sampled as at evaluation, and the expert
-labels every state it reaches. Those states (a loop next to a wall, a wrong room) are where a
-cloned policy fails and which the expert's own demonstrations rarely visit; cloning then runs on
-both sets together, so nothing the first set taught is traded for them.
+labels every state it reaches: the states a cloned policy drifts into, which the expert's own
+demonstrations rarely visit. Cloning then runs on both sets together, so nothing the first set
+taught is traded for them. (Measured on the whole-grid skills: it raised their accuracy on
+their own states but not their success; docs/skills.md.)
 """
 
 from __future__ import annotations
