@@ -79,6 +79,12 @@ def check_skills(skills_dir) -> None:
             read_config(skills_dir / skill)
         except run_config.ConfigError as err:
             raise cli.UsageError(str(err)) from None
+    from jaxhrl.skills.frozen import set_temperature
+
+    try:
+        set_temperature(skills_dir)
+    except ValueError as err:  # includes a skills.json that is no JSON
+        raise cli.UsageError(str(err)) from None
 
 
 def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:

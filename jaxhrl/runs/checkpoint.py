@@ -78,6 +78,12 @@ class Checkpointer:
         self._manager.save(step, args=ocp.args.Composite(
             state=ocp.args.StandardSave(items), host=ocp.args.JsonSave(host)))
 
+    def save_params(self, step: int, params, host: dict) -> None:
+        """A checkpoint of the parameters alone (what a frozen skill needs): `restore_params` and
+        warm starts read it; `restore` cannot resume a run from it (no optimiser state)."""
+        self._manager.save(step, args=ocp.args.Composite(
+            state=ocp.args.StandardSave({"params": params}), host=ocp.args.JsonSave(host)))
+
     def latest_step(self):
         return self._manager.latest_step()
 

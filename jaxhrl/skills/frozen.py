@@ -95,7 +95,10 @@ def set_temperature(skills_dir) -> float:
     path = pathlib.Path(skills_dir) / SET_FILE
     if not path.exists():
         return 1.0
-    return float(json.loads(path.read_text()).get("temperature", 1.0))
+    temperature = float(json.loads(path.read_text()).get("temperature", 1.0))
+    if not (np.isfinite(temperature) and temperature > 0):  # 0 would divide the logits by zero
+        raise ValueError(f"{path}: temperature must be a positive number, got {temperature}")
+    return temperature
 
 
 def with_temperature(params: dict, temperature: float) -> dict:

@@ -168,3 +168,32 @@ def test_warm_start_loads_another_runs_parameters_and_raises_the_pickup_bias(tmp
                      "--run-dir", str(tmp_path / "y")])
     assert exit_.value.code == 2 and "--net" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
+
+
+def test_a_shipped_copy_keeps_the_parameters_alone_and_loads_like_its_run(tmp_path, capsys):
+    import jax
+    import numpy as np
+
+    from jaxhrl.programs import ship_skill, skills
+    from jaxhrl.runs.checkpoint import Checkpointer
+    from jaxhrl.skills.training import load_policy
+
+    source, dest = tmp_path / "goto", tmp_path / "shipped" / "goto"
+    skills.main([*TINY, "--frames", "256", "--run-dir", str(source)])
+    line = ship_skill.main(["--run-dir", str(source), "--dest", str(dest)])
+    assert line["step"] == 256 and sorted(p.name for p in dest.iterdir()) == ["checkpoints", "config.json",
+                                                                               "metrics.jsonl"]
+    run_bytes = sum(f.stat().st_size for f in (source / "checkpoints" / "256").rglob("*") if f.is_file())
+    assert line["bytes"] < run_bytes  # no optimiser state
+    saved = Checkpointer(source / "checkpoints").restore_params()
+    _, _, params, _ = load_policy(dest)
+    for (path, a), (_, b) in zip(jax.tree_util.tree_leaves_with_path(saved), jax.tree_util.tree_leaves_with_path(params)):
+        np.testing.assert_array_equal(a, b, err_msg=jax.tree_util.keystr(path))
+    # an existing destination or a folder without a run is refused, nothing written
+    for args, needle in ((["--run-dir", str(source), "--dest", str(dest)], "exists"),
+                         (["--run-dir", str(tmp_path), "--dest", str(tmp_path / "x")], "no run folder")):
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_:
+            ship_skill.main(args)
+        assert exit_.value.code == 2 and needle in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

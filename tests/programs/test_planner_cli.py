@@ -101,3 +101,20 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert not run_dir.exists()
+
+
+def test_a_skill_set_with_a_bad_temperature_file_is_refused(tmp_path, capsys):
+    import shutil
+
+    from jaxhrl.programs import planner
+    from jaxhrl.skills import frozen
+
+    skills_dir = tmp_path / "skills"
+    for skill in ("goto", "open", "pickup", "unlock"):  # the configs are what validation reads
+        (skills_dir / skill).mkdir(parents=True)
+        shutil.copy(frozen.DEFAULT_SKILLS_DIR / skill / "config.json", skills_dir / skill)
+    (skills_dir / frozen.SET_FILE).write_text('{"temperature": 0}')
+    with pytest.raises(SystemExit) as exit_:
+        planner.main(["--skills-dir", str(skills_dir), "--run-dir", str(tmp_path / "out")])
+    assert exit_.value.code == 2 and "temperature must be a positive number" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

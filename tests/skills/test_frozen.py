@@ -74,3 +74,10 @@ def test_a_skill_set_acts_at_its_own_temperature_unless_told_another(tmp_path):
     cooled = jax.tree.map(lambda leaf: leaf[0], skills.params)  # goto's, as loaded
     np.testing.assert_allclose(logits(cooled), logits(params["goto"]) / 0.5, rtol=1e-5, atol=1e-5)
     assert frozen.with_temperature(params["goto"], 1.0) is params["goto"]
+
+
+@pytest.mark.parametrize("text", ['{"temperature": 0}', '{"temperature": -1}', '{"temperature": NaN}'])
+def test_a_set_file_with_a_temperature_that_is_not_positive_is_refused(tmp_path, text):
+    (tmp_path / frozen.SET_FILE).write_text(text)
+    with pytest.raises(ValueError, match="positive"):
+        frozen.set_temperature(tmp_path)
