@@ -5,9 +5,14 @@ and the commanded benchmark."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 
+import numpy as np
+
 from minigrid.utils.baby_ai_bot import BabyAIBot
+
+from jaxhrl.env.fast_obs import view_offsets
 
 
 class BotTimeout(BaseException):  # not Exception: the bot must not swallow it
@@ -51,6 +56,28 @@ class FastBabyAIBot(BabyAIBot):
 
     doors_passable = False
 
+    def _process_obs(self):
+        """Mark the cells the agent sees as explored. minigrid's version rebuilds, rotates and
+        re-encodes the whole view (`gen_obs_grid`) to get its visibility mask, half of a bot step;
+        this one reads the view's cells in place and runs the same visibility pass on them
+        (bit-identical, tested)."""
+        env = self.mission.unwrapped
+        view = env.agent_view_size
+        offsets = _view_offsets(view)[env.agent_dir]
+        xs, ys = env.agent_pos[0] + offsets[0], env.agent_pos[1] + offsets[1]
+        inside = (xs >= 0) & (xs < env.width) & (ys >= 0) & (ys < env.height)
+        if env.see_through_walls:
+            seen = inside
+        else:
+            # Outside the grid, the view holds walls; the agent's own cell holds what it carries.
+            transparent = [[False] * view for _ in range(view)]
+            for u, v in zip(*np.nonzero(inside)):
+                cell = env.grid.get(int(xs[u, v]), int(ys[u, v]))
+                transparent[u][v] = cell is None or cell.see_behind()
+            transparent[view // 2][view - 1] = True
+            seen = _visible(transparent) & inside
+        self.vis_mask[xs[seen], ys[seen]] = True
+
     def _breadth_first_search(self, initial_states, accept_fn, ignore_blockers):
         self.bfs_counter += 1
         queue = [(state, None) for state in initial_states]
@@ -83,3 +110,30 @@ class FastBabyAIBot(BabyAIBot):
             for k, l in [(di, dj), (dj, di), (-dj, -di), (-di, -dj)]:  # straight ahead first
                 queue.append(((i + k, j + l, k, l), (i, j)))
         return None, None, previous_pos
+
+
+@functools.lru_cache(maxsize=None)
+def _view_offsets(view: int) -> np.ndarray:
+    offsets = view_offsets(view)
+    offsets.flags.writeable = False
+    return offsets
+
+
+def _visible(transparent: list[list[bool]]) -> np.ndarray:
+    """minigrid's `Grid.process_vis` over one view's transparency, indexed [i][j] (the agent at
+    (V // 2, V - 1)): plain Python lists, which beat numpy on a single 11x11 view."""
+    w, h = len(transparent), len(transparent[0])
+    mask = [[False] * h for _ in range(w)]
+    mask[w // 2][h - 1] = True
+    for j in range(h - 1, -1, -1):
+        for i in range(0, w - 1):
+            if mask[i][j] and transparent[i][j]:
+                mask[i + 1][j] = True
+                if j > 0:
+                    mask[i + 1][j - 1] = mask[i][j - 1] = True
+        for i in range(w - 1, 0, -1):
+            if mask[i][j] and transparent[i][j]:
+                mask[i - 1][j] = True
+                if j > 0:
+                    mask[i - 1][j - 1] = mask[i][j - 1] = True
+    return np.array(mask)

@@ -37,8 +37,14 @@ MAX_PREFIX = 60  # bot steps at most before the skill starts (the commanded benc
 BOT_BUDGET_S = 5.0  # for the whole prefix: the bot's replan can loop forever on some seeds
 
 
+def _no_observation():
+    return None
+
+
 def _midway_class(base):
     class Midway(base):
+        skip_prefix_obs = True  # False: the prefix's steps compute their observations (a test compares)
+
         def __init__(self, skill: str, max_steps: int = 128, max_prefix: int = MAX_PREFIX, **kwargs):
             self.skill, self.option_steps, self.max_prefix = skill, max_steps, max_prefix
             super().__init__(**kwargs)
@@ -64,6 +70,10 @@ def _midway_class(base):
         def _play_prefix(self, steps: int) -> list[int]:
             """The bot plays ``steps`` steps of the mission; the skill's goals open then (none if
             the episode ended)."""
+            if self.skip_prefix_obs:
+                # No one reads the observations of the prefix's steps (the bot computes its own
+                # view), and computing them is a third of a reset: skipped, the state is the same.
+                self.gen_obs = _no_observation
             try:
                 with time_limit(BOT_BUDGET_S):
                     bot = FastBabyAIBot(self)
@@ -75,6 +85,8 @@ def _midway_class(base):
                 pass  # keep the state reached so far
             except Exception:  # noqa: BLE001 - the bot asserts on some states; keep the state too
                 pass
+            finally:
+                self.__dict__.pop("gen_obs", None)
             return [g for g in achievable_goals(self, self.skill) if not verifiers.achieved(self, g)]
 
     Midway.__name__ = Midway.__qualname__ = f"Midway{base.__name__}"

@@ -126,3 +126,21 @@ def test_fast_reset_generates_exactly_the_same_levels(level):
             fast.step(int(rng.integers(0, 6)))
         assert fast_reset.check_objs_reachable(fast, raise_exc=False) == type(fast).check_objs_reachable(
             fast, raise_exc=False)
+
+
+@pytest.mark.parametrize("env_id,view", [("BabyAI-GoToImpUnlock-v0", 7), ("BabyAI-UnblockPickup-v0", 11)])
+def test_the_fast_bot_marks_the_cells_minigrids_bot_marks_as_seen(env_id, view):
+    from jaxhrl.env.bot import FastBabyAIBot
+
+    env = envs.make_env(env_id, view)
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        envs.quiet_reset(env, seed)
+        fast, slow = FastBabyAIBot(env), BabyAIBot(env)
+        for _ in range(150):  # random moves, pickups, drops and toggles: doors open, objects carried
+            fast.vis_mask[:], slow.vis_mask[:] = False, False
+            fast._process_obs(), slow._process_obs()
+            np.testing.assert_array_equal(fast.vis_mask, slow.vis_mask)
+            _, _, terminated, truncated, _ = env.step(int(rng.integers(0, 6)))
+            if terminated or truncated:
+                break

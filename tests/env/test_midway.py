@@ -62,3 +62,16 @@ def test_midway_levels_are_deterministic_per_seed_and_pose_the_verifier():
     choice = grammar.parse(a.unwrapped.mission)
     assert a.unwrapped.instrs.verify_action(a.unwrapped.actions.left) == (
         "success" if verifiers.achieved(a, choice) else "continue")
+
+
+@pytest.mark.parametrize("skill,level", [("goto", "GoToImpUnlock"), ("pickup", "UnblockPickup")])
+def test_skipping_the_prefix_observations_reaches_the_same_state(skill, level):
+    fast, slow = envs.make_env(midway.env_id(skill, level)), envs.make_env(midway.env_id(skill, level))
+    slow.unwrapped.skip_prefix_obs = False
+    for seed in range(4):
+        of, os_ = envs.quiet_reset(fast, seed), envs.quiet_reset(slow, seed)
+        f, s = fast.unwrapped, slow.unwrapped
+        assert of["mission"] == os_["mission"] and (of["image"] == os_["image"]).all()
+        assert (f.grid.encode() == s.grid.encode()).all() and tuple(f.agent_pos) == tuple(s.agent_pos)
+        assert f.agent_dir == s.agent_dir and str(f.carrying) == str(s.carrying)
+        assert "gen_obs" not in vars(f)  # the environment observes again after the prefix

@@ -147,6 +147,7 @@ def test_fast_bot_acts_as_minigrids_bot(env_id):
             except (BotTimeout, Exception):
                 break  # the original fails or loops on some states
             assert fast.replan(taken) == want
+            np.testing.assert_array_equal(fast.vis_mask, slow.vis_mask)  # it explored the same cells
             taken = int(rng.integers(0, 6)) if rng.random() < 0.2 else want
             _, _, terminated, truncated, _ = env.step(taken)
             if terminated or truncated:
