@@ -1,6 +1,6 @@
-"""The BabyAI bot, with its search made linear, and the wall-clock guard every bot loop runs under
-(its ``replan`` loops forever on some GoToImpUnlock seeds). Used by the bot expert, the oracle
-and the commanded benchmark."""
+"""The BabyAI bot, with its search made linear and its view read in place, and the wall-clock
+guard every bot loop runs under (its ``replan`` loops forever on some GoToImpUnlock seeds). Used
+by the bot expert, the oracle, the midway levels and the commanded benchmark."""
 
 from __future__ import annotations
 
