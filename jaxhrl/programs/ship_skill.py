@@ -34,16 +34,12 @@ def main(args=None) -> dict:
     from jaxhrl.runs.checkpoint import CheckpointError, Checkpointer
 
     checkpointer = Checkpointer(source / "checkpoints")
-    steps, reasons = checkpointer.all_steps()[::-1], []
-    for step in steps:  # the newest checkpoint that can be read
-        try:
-            params = checkpointer.restore_params(step)
-            break
-        except CheckpointError as err:
-            reasons.append(str(err))
-    checkpointer.close()
-    if not steps or len(reasons) == len(steps):
-        cli.fail(reasons[0] if reasons else f"no checkpoint in {source / 'checkpoints'}")
+    try:
+        params, step = checkpointer.restore_params_and_step()  # the newest that can be read
+    except (FileNotFoundError, CheckpointError) as err:
+        cli.fail(str(err))
+    finally:
+        checkpointer.close()
     # Written next to the destination and renamed at the end, so a kill leaves no half folder.
     dest = pathlib.Path(cfg.dest).absolute()
     tmp = dest.with_name(dest.name + ".tmp")

@@ -105,6 +105,10 @@ class Checkpointer:
         """Only the parameters of a checkpoint, as saved (no train state or optimiser needed).
         Without ``step``: the newest checkpoint that can be read (a warning names any newer one
         that cannot); CheckpointError if none can, FileNotFoundError if there is none."""
+        return self.restore_params_and_step(step)[0]
+
+    def restore_params_and_step(self, step=None):
+        """(params, step) of `restore_params`: which checkpoint it read."""
         steps = [step] if step is not None else self.all_steps()[::-1]
         if not steps:
             raise FileNotFoundError(f"no checkpoint in {self.directory}")
@@ -118,7 +122,7 @@ class Checkpointer:
                 continue
             for reason in reasons:
                 print(f"warning: {reason}; using checkpoint {s}", file=sys.stderr)
-            return params
+            return params, s
         raise CheckpointError(reasons[0] if len(reasons) == 1 else
                               f"no checkpoint in {self.directory} can be read (newest: {reasons[0]})")
 
