@@ -126,6 +126,11 @@ class Checkpointer:
         raise CheckpointError(reasons[0] if len(reasons) == 1 else
                               f"no checkpoint in {self.directory} can be read (newest: {reasons[0]})")
 
+    def restore_host(self, step: int) -> dict:
+        """The host dict saved with checkpoint ``step`` (frames, counters, metrics line)."""
+        out = self._manager.restore(step, args=ocp.args.Composite(host=ocp.args.JsonRestore()))
+        return dict(out.host)
+
     def set_aside(self, step: int, folder) -> pathlib.Path:
         """Move checkpoint ``step`` into ``folder`` (out of the way of later saves: orbax skips a save
         at or below an existing step) and forget it."""

@@ -95,9 +95,20 @@ class Run:
             return restored, {**host, **saved}, step
         if steps:
             bad, reason = damaged[0]
+            if self._shipped(bad):
+                raise RunError(f"{self.dir} is a shipped skill: its checkpoint holds the parameters alone "
+                               "(no optimiser state), so it cannot be resumed; start a new run from it "
+                               f"with --warm-start.run {self.dir}")
             raise RunError(f"no checkpoint in {self.dir / 'checkpoints'} can be resumed "
                            f"(newest, {bad}: {reason})")
         return state, host, None
+
+    def _shipped(self, step: int) -> bool:
+        """Whether checkpoint ``step`` was written by ``ship_skill`` (parameters alone)."""
+        try:
+            return "shipped_from" in self.checkpointer.restore_host(step)
+        except Exception:  # noqa: BLE001 - an unreadable host: just a damaged checkpoint
+            return False
 
     def _set_aside(self, step: int) -> pathlib.Path:
         folder = self.dir / "damaged"

@@ -197,3 +197,10 @@ def test_a_shipped_copy_keeps_the_parameters_alone_and_loads_like_its_run(tmp_pa
             ship_skill.main(args)
         assert exit_.value.code == 2 and needle in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    # a shipped folder has no optimiser state: --resume says so and points to a warm start
+    before = sorted(str(p) for p in dest.rglob("*"))
+    with pytest.raises(SystemExit) as exit_:
+        skills.main([*TINY, "--frames", "512", "--run-dir", str(dest), "--resume"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "shipped skill" in err and "--warm-start.run" in err
+    assert sorted(str(p) for p in dest.rglob("*")) == before
