@@ -1,10 +1,12 @@
-"""Where a goto or pickup skill fails: does it reach its goal, and does it pick up the wrong thing?
+"""Where a goto, pickup or unlock skill fails: does it reach its goal, does it pick up the wrong thing?
 
 Example: python benchmarks/skill_failures.py --run-dir skills/pickup --env JaxHRL-Pickup-2x2-N5-Far-T128-v0
 Over held-out episodes (those of train/eval_skill.py) it counts the episodes in which the policy at
 some step faced its goal object (goto's verifier) and those in which it picked up an object that is
-not its goal. A pickup policy that faces its goal in nearly every failed episode lacks the pickup
-action; one that carries wrong objects lacks grounding. The last line is one JSON object.
+not the one it needs (the goal, or for unlock the door's key). A pickup policy that faces its goal
+in nearly every failed episode lacks the pickup action; one that carries wrong objects lacks
+grounding. For unlock, the stages of its task instead: it held the door's key, and it faced the
+door with that key in hand. The last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from jaxhrl.runs import cli
 @dataclasses.dataclass(frozen=True)
 class Args:
     run_dir: pathlib.Path
-    """A train/skills.py run folder of a goto or pickup skill."""
+    """A train/skills.py run folder of a goto, pickup or unlock skill."""
     env: str | None = None
     """Level to play; default: the level the run trained on."""
     episodes: int = 200
@@ -39,11 +41,36 @@ def faced_goal(env, action: int) -> bool:
     return verifiers.achieved(env, grammar.index("goto", g.color, g.type))
 
 
+def _needed(env) -> tuple[str, str]:
+    """(type, color) of the object the skill has to carry or reach: unlock needs its door's key."""
+    g = goal(env)
+    return ("key", g.color) if g.skill == "unlock" else (g.type, g.color)
+
+
 def picked_up_another(env, action: int) -> bool:
     u = env.unwrapped
-    front, g = verifiers.front_cell(u), goal(env)
+    front = verifiers.front_cell(u)
     return (action == u.actions.pickup and u.carrying is None and front is not None and front.can_pickup()
-            and (front.type, front.color) != (g.type, g.color))
+            and (front.type, front.color) != _needed(env))
+
+
+def held_its_key(env, action: int) -> bool:
+    carried = env.unwrapped.carrying
+    return carried is not None and (carried.type, carried.color) == _needed(env)
+
+
+def faced_door_with_key(env, action: int) -> bool:
+    front = verifiers.front_cell(env)
+    return (held_its_key(env, action) and front is not None and front.type == "door"
+            and front.color == goal(env).color)
+
+
+PROBES = {
+    "goto": {"faced_goal": faced_goal, "picked_up_another": picked_up_another},
+    "pickup": {"faced_goal": faced_goal, "picked_up_another": picked_up_another},
+    "unlock": {"held_its_key": held_its_key, "faced_door_with_key": faced_door_with_key,
+               "picked_up_another": picked_up_another},
+}
 
 
 def main(argv=None) -> dict:
@@ -53,17 +80,17 @@ def main(argv=None) -> dict:
     from jaxhrl.skills.training import load_policy
 
     cfg, _, params, act = cli.load_run(load_policy, args.run_dir)
-    if cfg.skill not in ("goto", "pickup"):
-        cli.fail(f"the run's skill is {cfg.skill!r}: this benchmark reads goto and pickup skills")
+    if cfg.skill not in PROBES:
+        cli.fail(f"the run's skill is {cfg.skill!r}: this benchmark reads {', '.join(PROBES)} skills")
     env_id = args.env or cfg.env
     if env_id is None:
         cli.fail("the run trained over its curriculum: pass --env")
-    result = evaluate(act, params, env_id, args.episodes, cfg.net.memory, cfg.view,
-                      probes={"faced_goal": faced_goal, "picked_up_another": picked_up_another})
+    probes = PROBES[cfg.skill]
+    result = evaluate(act, params, env_id, args.episodes, cfg.net.memory, cfg.view, obs=cfg.obs, probes=probes)
     out = {"run_dir": str(args.run_dir), "env": env_id, "episodes": args.episodes,
-           **{k: result[k] for k in ("success_rate", "faced_goal", "picked_up_another")}}
-    print(f"{env_id}: success {out['success_rate']:.2f}, faced the goal {out['faced_goal']:.2f}, "
-          f"picked up another object {out['picked_up_another']:.2f} ({args.episodes} episodes)")
+           **{k: result[k] for k in ("success_rate", *probes)}}
+    rates = ", ".join(f"{name.replace('_', ' ')} {out[name]:.2f}" for name in probes)
+    print(f"{env_id}: success {out['success_rate']:.2f}, {rates} ({args.episodes} episodes)")
     print(json.dumps(out))
     return out
 

@@ -3,7 +3,7 @@ BabyAI bot or nobody), or evaluate a fixed planner that needs no training (--pla
 human; see `jaxhrl-planner --planner bot --help`).
 
 With no flags this is the main job: the LLM-augmented DQN planner on BabyAI-GoToImpUnlock-v0 with
-the shipped skills (skills/) and the embedded LLM (llama.cpp, model from PyPI).
+the default skill set (the --skills-dir default) and the embedded LLM (llama.cpp, model from PyPI).
 
 Examples:
   jaxhrl-planner                                   # LLM+DQN, defaults (= python train/planner.py)

@@ -63,3 +63,25 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         skill_failures.main(["--run-dir", str(tmp_path / "none")])
     assert exit_.value.code == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_unlock_probes_follow_the_key_then_the_door():
+    from minigrid.core.world_object import Door, Key
+
+    env = _facing(_another_object)  # a grey box (or ball) in front of the agent
+    u = env.unwrapped
+    u.mission = "unlock the red door"
+    actions = u.actions
+    assert skill_failures.picked_up_another(env, actions.pickup)  # not the red key
+    assert not skill_failures.held_its_key(env, actions.forward)
+    u.grid.set(*u.front_pos, Key("red"))
+    assert not skill_failures.picked_up_another(env, actions.pickup)  # the key the door needs
+    u.carrying = Key("blue")
+    assert not skill_failures.held_its_key(env, actions.forward)
+    u.carrying = Key("red")
+    assert skill_failures.held_its_key(env, actions.forward)
+    assert not skill_failures.faced_door_with_key(env, actions.forward)  # facing the floor's key
+    u.grid.set(*u.front_pos, Door("blue", is_locked=True))
+    assert not skill_failures.faced_door_with_key(env, actions.toggle)
+    u.grid.set(*u.front_pos, Door("red", is_locked=True))
+    assert skill_failures.faced_door_with_key(env, actions.toggle)
