@@ -5,8 +5,9 @@ Over held-out episodes (those of train/eval_skill.py) it counts the episodes in 
 some step faced its goal object (goto's verifier) and those in which it picked up an object that is
 not the one it needs (the goal, or for unlock the door's key). A pickup policy that faces its goal
 in nearly every failed episode lacks the pickup action; one that carries wrong objects lacks
-grounding. For unlock, the stages of its task instead: it held the door's key, and it faced the
-door with that key in hand. The last line is one JSON object.
+grounding. For unlock, the first stage of its task: it held the door's key at some step (every
+success does, so held minus success is the episodes that had the key and did not open the door
+in time). The last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -59,17 +60,10 @@ def held_its_key(env, action: int) -> bool:
     return carried is not None and (carried.type, carried.color) == _needed(env)
 
 
-def faced_door_with_key(env, action: int) -> bool:
-    front = verifiers.front_cell(env)
-    return (held_its_key(env, action) and front is not None and front.type == "door"
-            and front.color == goal(env).color)
-
-
 PROBES = {
     "goto": {"faced_goal": faced_goal, "picked_up_another": picked_up_another},
     "pickup": {"faced_goal": faced_goal, "picked_up_another": picked_up_another},
-    "unlock": {"held_its_key": held_its_key, "faced_door_with_key": faced_door_with_key,
-               "picked_up_another": picked_up_another},
+    "unlock": {"held_its_key": held_its_key, "picked_up_another": picked_up_another},
 }
 
 

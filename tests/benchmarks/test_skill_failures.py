@@ -65,8 +65,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
     assert exit_.value.code == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
-def test_unlock_probes_follow_the_key_then_the_door():
-    from minigrid.core.world_object import Door, Key
+def test_unlock_probes_look_for_the_key_of_its_door():
+    from minigrid.core.world_object import Key
 
     env = _facing(_another_object)  # a grey box (or ball) in front of the agent
     u = env.unwrapped
@@ -80,8 +80,3 @@ def test_unlock_probes_follow_the_key_then_the_door():
     assert not skill_failures.held_its_key(env, actions.forward)
     u.carrying = Key("red")
     assert skill_failures.held_its_key(env, actions.forward)
-    assert not skill_failures.faced_door_with_key(env, actions.forward)  # facing the floor's key
-    u.grid.set(*u.front_pos, Door("blue", is_locked=True))
-    assert not skill_failures.faced_door_with_key(env, actions.toggle)
-    u.grid.set(*u.front_pos, Door("red", is_locked=True))
-    assert skill_failures.faced_door_with_key(env, actions.toggle)
