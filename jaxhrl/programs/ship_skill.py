@@ -31,7 +31,7 @@ def main(args=None) -> dict:
         cli.fail(f"--run-dir {str(source)!r} is no run folder (config.json, checkpoints)")
     if pathlib.Path(cfg.dest).exists():
         cli.fail(f"--dest {str(cfg.dest)!r} exists already")
-    from jaxhrl.runs.checkpoint import CheckpointError, Checkpointer
+    from jaxhrl.runs.checkpoint import SHIPPED_FROM, CheckpointError, Checkpointer
 
     checkpointer = Checkpointer(source / "checkpoints")
     try:
@@ -49,7 +49,7 @@ def main(args=None) -> dict:
         if (source / name).exists():
             shutil.copy2(source / name, tmp / name)
     shipped = Checkpointer(tmp / "checkpoints", max_to_keep=1)
-    shipped.save_params(step, params, {"frames": step, "shipped_from": str(source)})
+    shipped.save_params(step, params, {"frames": step, SHIPPED_FROM: str(source)})
     shipped.close()
     tmp.rename(dest)
     size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())

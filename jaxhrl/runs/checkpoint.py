@@ -61,6 +61,10 @@ def _items(state) -> dict:
     return items
 
 
+# The host key `ship_skill` writes beside a parameters-only checkpoint: the run it was copied from.
+SHIPPED_FROM = "shipped_from"
+
+
 class Checkpointer:
     """``<dir>/<step>/{state,host}``; saving is synchronous so a kill never leaves half a step."""
 

@@ -31,7 +31,7 @@ import sys
 import tqdm
 
 from jaxhrl.runs import config as run_config
-from jaxhrl.runs.checkpoint import Checkpointer, describe
+from jaxhrl.runs.checkpoint import SHIPPED_FROM, Checkpointer, describe
 from jaxhrl.runs.metrics import MetricsWriter, finite, last_line
 
 
@@ -106,7 +106,7 @@ class Run:
     def _shipped(self, step: int) -> bool:
         """Whether checkpoint ``step`` was written by ``ship_skill`` (parameters alone)."""
         try:
-            return "shipped_from" in self.checkpointer.restore_host(step)
+            return SHIPPED_FROM in self.checkpointer.restore_host(step)
         except Exception:  # noqa: BLE001 - an unreadable host: just a damaged checkpoint
             return False
 
