@@ -33,7 +33,10 @@ return with a 95% percentile-bootstrap interval of the mean (10,000 resamples fr
 generator seed, so the intervals repeat; none with one seed); the same at every curve point (the
 plots' bands); and the frames at which the seed-mean success curve first reaches 0.5, also per
 seed. A partly done grid is summarised from what is finished (run folder, else archive); the
-runs not finished yet are left out and listed under the table.
+runs not finished yet are left out and listed under the table. The summary always covers the
+whole grid (every method, the three test levels and seeds 1 2 3, plus what --levels and --seeds
+add), so a command that runs a part of it (--methods bot) never writes the record of that part
+over the record of the rest; --quick summarises its own grid only.
 
 Writes <run-root>/results.json (one row per level and method, curves included),
 <run-root>/<level>.png and <run-root>/figure4.md, and copies them to the archive; the last line
@@ -56,6 +59,7 @@ from jaxhrl.runs import cli
 from jaxhrl.runs import grid as experiments  # noqa: E402
 
 LEVELS = ("BabyAI-GoToImpUnlock-v0", "BabyAI-UnblockPickup-v0", "BabyAI-GoToObjMazeOpen-v0")
+SEEDS = (1, 2, 3)
 # method -> (script, its flags, trained?)
 METHODS = {
     "flat-ppo": ("jaxhrl.programs.flat", ("--algo", "ppo"), True),
@@ -94,7 +98,7 @@ class Figure4Config:
     """Gymnasium ids of the levels."""
     methods: tuple[str, ...] = tuple(METHODS)
     """Methods to run, among flat-ppo, flat-a2c, dqn, llm-dqn, bot-dqn, dial-dqn, llm, bot."""
-    seeds: tuple[int, ...] = (1, 2, 3)
+    seeds: tuple[int, ...] = SEEDS
     """Seeds of the trained methods."""
     frames: int = 1_000_000
     """Frame budget of every trained run."""
@@ -333,6 +337,19 @@ def summarise(cfg: Figure4Config) -> list[dict]:
     return rows
 
 
+def whole_grid(cfg: Figure4Config) -> Figure4Config:
+    """``cfg`` widened to the grid a summary covers: every method, level and seed of the default
+    grid besides this command's own (a smoke test, --quick: its own only)."""
+    if cfg.quick:
+        return cfg
+
+    def union(given, default):
+        return tuple(dict.fromkeys((*given, *default)))
+
+    return dataclasses.replace(cfg, levels=union(cfg.levels, LEVELS), methods=union(cfg.methods, METHODS),
+                               seeds=union(cfg.seeds, SEEDS))
+
+
 def unfinished(cfg: Figure4Config) -> list[str]:
     """<level>/<method>-s<seed> of every run finished neither in its folder nor in the archive."""
     return [run.run_dir.relative_to(cfg.run_root).as_posix() for run in jobs(cfg)
@@ -455,15 +472,14 @@ def main(args=None) -> dict:
             cli.ensure_writable_dir(folder)
     except cli.UsageError as err:
         cli.fail(str(err))
-    grid = jobs(cfg)
-    if cfg.summary_only:
-        archive_finished(cfg, grid)  # so that the archived summary rests on archived runs
-    else:
-        run_grid(cfg, grid)
-    rows, missing = summarise(cfg), unfinished(cfg)
-    write_outputs(cfg, rows, missing)
+    if not cfg.summary_only:
+        run_grid(cfg, jobs(cfg))
+    whole = whole_grid(cfg)
+    archive_finished(whole, jobs(whole))  # so that the archived summary rests on archived runs
+    rows, missing = summarise(whole), unfinished(whole)
+    write_outputs(whole, rows, missing)
     print(table(rows, missing))
-    out = figures(cfg, rows)
+    out = figures(whole, rows)
     print(json.dumps(out))
     return out
 

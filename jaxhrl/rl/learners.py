@@ -48,6 +48,11 @@ class PPOConfig:
     """Global gradient-norm clip."""
     normalize_advantages: bool = False
     """Normalise advantages per minibatch (the original did not)."""
+    critic_warmup: int = 0
+    """Frames at the start of PPO (after any imitation frames) in which only the critic's head
+    learns, on the value loss, the actor and the shared torso frozen: a policy cloned offline
+    starts with an untrained critic, whose first gradients through the shared torso would move the
+    policy before its advantages mean anything (0: none)."""
 
     def __post_init__(self):
         if min(self.num_envs, self.num_steps, self.recurrence, self.minibatches) <= 0:
@@ -128,8 +133,21 @@ def ppo_loss(params, apply_fn, seqs, goal_tokens, goal_mask, cfg: PPOConfig):
     }
 
 
-def _minibatch_sgd(loss_fn, epochs: int, minibatches: int):
-    """``run(state, seqs, goal_tokens, goal_mask, key)``: epochs x minibatches of SGD over sequences."""
+CRITIC_HEAD = ("critic", "critic_out")  # the layers only the value passes through
+
+
+def in_critic_head(path) -> bool:
+    return any(getattr(k, "key", None) in CRITIC_HEAD for k in path)
+
+
+def _minibatch_sgd(loss_fn, epochs: int, minibatches: int, trainable=None):
+    """``run(state, seqs, goal_tokens, goal_mask, key)``: epochs x minibatches of SGD over
+    sequences. ``trainable(path) -> bool``, if given, picks the parameters that learn: the others'
+    gradients are zeroed (so the norm clip sees only the rest) and their values kept exactly as
+    they were (whatever moments the optimiser holds for them)."""
+
+    def only_trainable(new, old):
+        return jax.tree_util.tree_map_with_path(lambda path, a, b: a if trainable(path) else b, new, old)
 
     def run(state, seqs, goal_tokens, goal_mask, key):
         num_seqs = seqs.action.shape[1]
@@ -138,8 +156,13 @@ def _minibatch_sgd(loss_fn, epochs: int, minibatches: int):
             batch = take_sequences(seqs, idx)
             grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params, state.apply_fn, batch,
                                                              goal_tokens, goal_mask)
+            if trainable is not None:
+                grads = only_trainable(grads, jax.tree.map(jnp.zeros_like, grads))
             metrics["grad_norm"] = optax.global_norm(grads)
-            return state.apply_gradients(grads=grads), metrics
+            new = state.apply_gradients(grads=grads)
+            if trainable is not None:
+                new = new.replace(params=only_trainable(new.params, state.params))
+            return new, metrics
 
         def epoch(state, key):
             perm = jax.random.permutation(key, num_seqs).reshape(minibatches, -1)
@@ -151,9 +174,20 @@ def _minibatch_sgd(loss_fn, epochs: int, minibatches: int):
     return run
 
 
-def make_ppo_update(cfg: PPOConfig):
-    """Jitted ``update(state, rollout, key) -> (state, metrics)``: epochs x minibatches of SGD."""
-    sgd = _minibatch_sgd(lambda *args: ppo_loss(*args, cfg), cfg.epochs, cfg.minibatches)
+def _value_loss_only(*args, cfg: PPOConfig):
+    _, metrics = ppo_loss(*args, cfg)
+    return metrics["value_loss"], metrics
+
+
+def make_ppo_update(cfg: PPOConfig, critic_only: bool = False):
+    """Jitted ``update(state, rollout, key) -> (state, metrics)``: epochs x minibatches of SGD.
+    ``critic_only``: the critic warm-up's update, the value loss alone and only the critic's head
+    moved (`in_critic_head`); the metrics are the same."""
+    if critic_only:
+        sgd = _minibatch_sgd(lambda *args: _value_loss_only(*args, cfg=cfg), cfg.epochs, cfg.minibatches,
+                             in_critic_head)
+    else:
+        sgd = _minibatch_sgd(lambda *args: ppo_loss(*args, cfg), cfg.epochs, cfg.minibatches)
 
     def update(state, rollout: Rollout, key):
         adv = gae(rollout.reward, rollout.done, rollout.value, rollout.last_value, cfg.gamma, cfg.gae_lambda)

@@ -71,6 +71,7 @@ RANGES: dict[str, Range] = {
     "ImitationConfig.frames": NON_NEGATIVE,  # 0: no imitation
     "demo_frames": NON_NEGATIVE,  # 0: no offline demonstrations
     "dagger_frames": NON_NEGATIVE,  # 0: cloning on the expert's demonstrations only
+    "critic_warmup": NON_NEGATIVE,  # 0: PPO trains actor and critic from its first update
     "demo_noise": FRACTION,
     "expert_start": FRACTION,
     "expert_end": FRACTION,

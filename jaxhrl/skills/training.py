@@ -120,7 +120,7 @@ def train(cfg: PolicyTrainConfig) -> dict:
             expert.fraction = cfg.imitation.expert_fraction(frames)
         collector = RolloutCollector(vec, act, value, learner.num_steps, learner.recurrence,
                                      cfg.net.memory, learner.gamma, jax.random.fold_in(act_key, updates), expert)
-        steps = training_steps(state, collector, bc_update if imitating else update,
+        steps = training_steps(state, collector, bc_update if imitating else rl_update,
                                lambda i: jax.random.fold_in(update_key, updates + i), overlap=cfg.overlap)
         return env_id, vec, collector, steps
 
@@ -132,6 +132,19 @@ def train(cfg: PolicyTrainConfig) -> dict:
         return curriculum.env_id
 
     bc_update = learners.make_bc_update(cfg.imitation, learner) if cfg.imitation.frames else None
+    # The critic warm-up: its first frames of PPO move the critic's head alone. Decided by the
+    # frames done, so a resumed run picks the right update.
+    im = cfg.imitation
+    rl_start = max(im.frames, im.demo_frames + im.dagger_frames)  # the frames imitation takes
+    warmup_end = rl_start + (cfg.ppo.critic_warmup if cfg.algo == "ppo" else 0)
+    critic_update = learners.make_ppo_update(cfg.ppo, critic_only=True) if warmup_end > rl_start else None
+
+    def warming_up(at: int) -> bool:
+        return critic_update is not None and at < warmup_end
+
+    def rl_update(state, rollout, key):
+        return (critic_update if warming_up(frames) else update)(state, rollout, key)
+
     frames_per_update = learner.num_envs * learner.num_steps
     frames, updates = host["frames"], host["updates"]
     if cfg.imitation.demo_frames and frames == 0:  # the offline phase, once, before anything else
@@ -159,8 +172,10 @@ def train(cfg: PolicyTrainConfig) -> dict:
             if frames < next_log and frames < cfg.frames and not phase_over:
                 continue
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
+            # the phase of the interval's last update
+            phase = "critic warm-up" if warming_up(frames - frames_per_update) else cfg.algo
             last = {"frames": frames, "updates": updates, "fps": round(fps, 1), "env": env_id,
-                    "phase": "imitation" if imitating else cfg.algo}
+                    "phase": "imitation" if imitating else phase}
             last.update(collector.stats.pop())
             if imitating:
                 last.update(collector.expert.stats())

@@ -268,6 +268,9 @@ def test_finished_runs_are_archived_and_count_as_finished_without_their_run_fold
     shutil.rmtree(root)
     assert figure4_main("--methods", "flat-a2c", "bot", "--seeds", "1", "2", *where) == figures
     assert len(calls) == 3 and not (root / LEVEL).exists()
+    # A command that names a part of the grid still summarises all of it: the record keeps flat-a2c.
+    assert figure4_main("--methods", "bot", *where)[LEVEL] == figures[LEVEL]
+    assert {r["method"] for r in json.loads((archive / "results.json").read_text())} == {"flat-a2c", "bot"}
 
 
 def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monkeypatch):
@@ -282,7 +285,8 @@ def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monke
                            "--run-root", str(root), "--archive", str(archive))
     assert len(calls) == 1
     assert set(figures[LEVEL]) == {"flat-a2c"}  # methods with no finished run are left out
-    assert figures[LEVEL]["flat-a2c"]["seeds"] == [1] and figures[LEVEL]["flat-a2c"]["missing_seeds"] == [2]
+    # the summary covers the whole grid, whichever part a command names: seeds 1 2 3
+    assert figures[LEVEL]["flat-a2c"]["seeds"] == [1] and figures[LEVEL]["flat-a2c"]["missing_seeds"] == [2, 3]
     assert figures[LEVEL]["flat-a2c"]["success"]["ci95"] is None
     table = (archive / "figure4.md").read_text()
     assert "| flat-a2c | 1 | 512 | 4 |" in table

@@ -170,6 +170,40 @@ def test_warm_start_loads_another_runs_parameters_and_raises_the_pickup_bias(tmp
     assert not (tmp_path / "y").exists()
 
 
+def test_critic_warmup_moves_only_the_critic_head_then_ppo_takes_over(tmp_path):
+    import json
+
+    import jax
+    import numpy as np
+
+    from jaxhrl.programs import skills
+    from jaxhrl.rl import learners
+    from jaxhrl.runs.checkpoint import Checkpointer
+
+    source, tuned = tmp_path / "src", tmp_path / "tuned"
+    skills.main([*TINY, "--frames", "256", "--run-dir", str(source)])
+    args = [*TINY, "--warm-start.run", str(source), "--ppo.critic-warmup", "256", "--run-dir", str(tuned)]
+    skills.main([*args, "--frames", "256"])
+
+    def params(run_dir):
+        checkpointer = Checkpointer(run_dir / "checkpoints")
+        try:
+            return dict(jax.tree_util.tree_leaves_with_path(checkpointer.restore_params()))
+        finally:
+            checkpointer.close()
+
+    before, after = params(source), params(tuned)
+    assert any(not np.array_equal(after[p], leaf) for p, leaf in before.items() if learners.in_critic_head(p))
+    for path, leaf in before.items():
+        if not learners.in_critic_head(path):
+            np.testing.assert_array_equal(after[path], leaf)
+    skills.main([*args, "--frames", "512", "--resume"])  # past the warm-up: PPO moves the policy too
+    lines = [json.loads(ln) for ln in (tuned / "metrics.jsonl").read_text().splitlines()]
+    assert [(ln["frames"], ln["phase"]) for ln in lines] == [(256, "critic warm-up"), (512, "ppo")]
+    actor = next(p for p in before if "actor_out" in jax.tree_util.keystr(p))
+    assert not np.array_equal(params(tuned)[actor], before[actor])
+
+
 def test_a_shipped_copy_keeps_the_parameters_alone_and_loads_like_its_run(tmp_path, capsys):
     import jax
     import numpy as np

@@ -113,3 +113,21 @@ def test_act_samples_legal_actions_and_greedy_is_argmax(tiny_network):
     np.testing.assert_array_equal(g1, g2)
     value = agent.make_value(tiny_network)(*args)
     np.testing.assert_allclose(value, v, rtol=1e-5)
+
+
+def test_critic_warmup_update_moves_the_critic_head_alone():
+    # The warm-up of a cloned policy's critic: value loss only, every other parameter untouched
+    # (exactly, whatever the optimiser's moments), and the value loss goes down.
+    template, _ = _setup("ppo")
+    warmup = learners.make_ppo_update(PPO, critic_only=True)
+    ro = random_rollout(6)
+    state, first = warmup(copy_state(template), ro, jax.random.key(1))
+    for i in range(5):
+        state, last = warmup(state, ro, jax.random.key(2 + i))
+    moved = jax.tree_util.tree_map_with_path(
+        lambda path, new, old: (learners.in_critic_head(path), not np.array_equal(new, old)),
+        state.params, template.params)
+    flags = jax.tree.leaves(moved, is_leaf=lambda x: isinstance(x, tuple))
+    assert any(head and changed for head, changed in flags)  # the head learnt
+    assert not any(changed for head, changed in flags if not head)  # nothing else moved
+    assert float(last["value_loss"]) < float(first["value_loss"])
