@@ -47,3 +47,11 @@ def test_dagger_recipe_adds_learner_driven_frames_to_the_mixture():
     assert cfg.imitation.dagger_frames == 300_000 and cfg.imitation.demo_lr_decay
     assert cfg.frames == cfg.imitation.frames == cfg.imitation.demo_frames + cfg.imitation.dagger_frames
     assert cfg.imitation.demo_envs == mix.imitation.demo_envs and cfg.imitation.demo_frames == mix.imitation.demo_frames
+
+
+def test_more_recipe_is_the_mixture_on_a_fresh_set_twice_as_large():
+    mix = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-mix", "--skill", "unlock", "--run-dir", "r"]))
+    cfg = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "grid-more", "--skill", "unlock", "--run-dir", "r"]))
+    assert cfg.seed == 2 != mix.seed  # another seed: demonstrations the grid-mix run never saw
+    assert cfg.imitation.demo_frames == cfg.frames == 1_200_000 and cfg.imitation.demo_workers == 2
+    assert cfg.imitation.demo_lr_decay and cfg.imitation.demo_envs == mix.imitation.demo_envs
