@@ -21,7 +21,9 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
     """Episodes with seeds ``eval_seed(0 .. episodes-1)`` (env k plays episodes k, k+E, ...).
 
     Returns success_rate, return_mean, options_mean (options per episode) and
-    subgoal_rate (fraction of options whose verifier fired). ``on_step(runner)`` is called
+    subgoal_rate (fraction of options whose verifier fired), and per skill the options an
+    episode and their subgoal rate (options_by_skill, subgoal_rate_by_skill: which skill's
+    options fail, for the skills the planner used). ``on_step(runner)`` is called
     after every frame (the GIF writer uses it). ``oracle_agreement`` adds the fraction of
     decisions where the planner chose what the bot oracle would (exact choice, and the same
     skill), over the decisions the oracle answers."""
@@ -30,7 +32,9 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
                  keep_final_grids=True, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, max_option_frames, gamma,
                           jax.random.key(0) if key is None else key, mask_achieved=mask_achieved)
-    results, options, achieved, agree = {}, np.zeros(width, np.int64), [], []
+    results, achieved, agree = {}, [], []
+    by_skill: dict[str, list[bool]] = {}  # skill -> achieved, per option it ran in a counted episode
+    current = [[] for _ in range(width)]  # (skill, achieved) of each env's options this episode
     while len(results) < episodes:
         idx = runner.pending()
         if len(idx):
@@ -40,13 +44,15 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
             runner.set_choices(idx, choices)
         episode_ids = (vec.episodes - 1) * width + np.arange(width)
         for end in runner.step():
-            options[end.env] += 1
             achieved.append(end.achieved)
+            current[end.env].append((grammar.CHOICES[end.choice].skill, end.achieved))
             if end.terminated or end.truncated:
                 ep = int(episode_ids[end.env])
                 if ep < episodes:
-                    results[ep] = (end.success, end.episode_return, options[end.env])
-                options[end.env] = 0
+                    results[ep] = (end.success, end.episode_return, len(current[end.env]))
+                    for skill, hit in current[end.env]:
+                        by_skill.setdefault(skill, []).append(hit)
+                current[end.env] = []
         if on_step is not None:
             on_step(runner)
     values = [results[e] for e in range(episodes)]
@@ -55,6 +61,8 @@ def evaluate_planner(choose, env_id: str, episodes: int, skills, max_option_fram
         "return_mean": float(np.mean([v[1] for v in values])),
         "options_mean": float(np.mean([v[2] for v in values])),
         "subgoal_rate": float(np.mean(achieved)) if achieved else 0.0,
+        "options_by_skill": {k: len(v) / episodes for k, v in sorted(by_skill.items())},
+        "subgoal_rate_by_skill": {k: float(np.mean(v)) for k, v in sorted(by_skill.items())},
     }
     if oracle_agreement:
         out["oracle_agreement"] = float(np.mean([a[0] for a in agree])) if agree else 0.0

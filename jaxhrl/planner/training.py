@@ -246,7 +246,9 @@ def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) ->
     if window["losses"]:
         losses = jax.device_get(window["losses"])
         line.update({f"loss/{k}": float(np.mean([m[k] for m in losses])) for k in losses[0]})
-    line.update({f"eval/{k}": v for k, v in ev.items()})
+    for k, v in ev.items():  # per-skill figures flattened, so TensorBoard gets one scalar each
+        flat = {f"eval/{k}/{skill}": x for skill, x in v.items()} if isinstance(v, dict) else {f"eval/{k}": v}
+        line.update(flat)
     return line
 
 

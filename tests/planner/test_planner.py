@@ -170,6 +170,13 @@ def test_the_bot_planner_agrees_with_the_oracle_and_a_fixed_planner_mostly_does_
     fixed = evaluate_planner(lambda runner, idx: np.full(len(idx), unlock_red), env_id, 2, skills, 8, 0.99,
                              oracle_agreement=True)
     assert fixed["oracle_agreement"] == 0.0 and fixed["oracle_skill_agreement"] == 0.0
+    # per skill: the oracle's options are goto/pickup/open ones here; the fixed planner's all unlock
+    # (GoToLocal has no door: only an option that happens to end the episode in success counts)
+    assert set(bot["subgoal_rate_by_skill"]) <= {"goto", "open", "pickup"}
+    assert all(0.0 <= r <= 1.0 for r in bot["subgoal_rate_by_skill"].values())
+    assert sum(bot["options_by_skill"].values()) == pytest.approx(bot["options_mean"])
+    assert set(fixed["subgoal_rate_by_skill"]) == {"unlock"}
+    assert fixed["options_by_skill"]["unlock"] == pytest.approx(fixed["options_mean"])
 
 
 def test_nstep_combines_options_and_flushes_at_episode_end():
