@@ -346,8 +346,9 @@ def whole_grid(cfg: Figure4Config) -> Figure4Config:
     def union(given, default):
         return tuple(dict.fromkeys((*given, *default)))
 
+    # The default seeds first: an evaluation-only planner runs once, under the first seed.
     return dataclasses.replace(cfg, levels=union(cfg.levels, LEVELS), methods=union(cfg.methods, METHODS),
-                               seeds=union(cfg.seeds, SEEDS))
+                               seeds=union(SEEDS, cfg.seeds))
 
 
 def unfinished(cfg: Figure4Config) -> list[str]:

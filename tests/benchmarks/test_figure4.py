@@ -271,6 +271,9 @@ def test_finished_runs_are_archived_and_count_as_finished_without_their_run_fold
     # A command that names a part of the grid still summarises all of it: the record keeps flat-a2c.
     assert figure4_main("--methods", "bot", *where)[LEVEL] == figures[LEVEL]
     assert {r["method"] for r in json.loads((archive / "results.json").read_text())} == {"flat-a2c", "bot"}
+    # ... and a command for seed 2 alone still finds the evaluation-only bot under seed 1
+    assert figure4_main("--methods", "flat-a2c", "--seeds", "2", *where)[LEVEL] == figures[LEVEL]
+    assert f"{LEVEL}/bot-s" not in (archive / "figure4.md").read_text()
 
 
 def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monkeypatch):
