@@ -26,3 +26,23 @@ def run(script, *args, timeout=300):
     env = {**os.environ, "JAX_PLATFORMS": "cpu", **CACHE}
     return subprocess.run([sys.executable, str(ROOT / "train" / script), *args], capture_output=True,
                           text=True, env=env, timeout=timeout)
+
+
+def repeated_colour_unlock_levels(count: int = 3):
+    """Unlock levels on GoToImpUnlock's grid where a closed, unlocked door shares the locked
+    door's colour: (env, [(seed, the locked door's cell)])."""
+    from jaxhrl.env import envs, levels
+
+    env = envs.make_env(levels.impunlock_env_id("unlock"))
+    found = []
+    for seed in range(200):
+        envs.quiet_reset(env, seed)
+        color = env.unwrapped.instrs.choice.color
+        doors = [c for c in env.unwrapped.grid.grid if c is not None and c.type == "door" and c.color == color]
+        locked = [d for d in doors if d.is_locked]
+        if len(locked) == 1 and len(doors) > 1:
+            found.append((seed, tuple(int(v) for v in locked[0].cur_pos)))
+            if len(found) == count:
+                return env, found
+    raise AssertionError("no level with a repeated door colour")
+

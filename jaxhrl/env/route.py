@@ -12,7 +12,8 @@ same state always gets the same action:
 * goto: face an object of the goal's colour and type. pickup: if carrying something else, drop
   it on an empty cell in front (turning to find one) first, then face the object and pick it up.
   open: face the door and toggle it. unlock: fetch the door's key first (a pickup, with a drop if
-  needed), then open the door with it.
+  needed), then open the door with it. Where colours repeat, unlock heads for the locked door
+  and open for one that is not locked (`goal_doors`).
 * No route (an object blocks every way, as in UnblockPickup's blocked doors): no label (-1).
 
 Distances depend only on the grid, the goal and what is carried, so they are computed once per
@@ -130,8 +131,8 @@ def action(grid: np.ndarray, pos, heading: int, carrying, choice: Choice | int,
     if choice.skill == "unlock" and carrying != (KEY, color):
         return _pickup(grid, (x, y), heading, front, carrying, (KEY, color), cache)
     if choice.skill in ("open", "unlock"):
-        doors = (grid[..., 0] == DOOR) & (grid[..., 1] == color)
-        if front is not None and front[0] == DOOR and front[1] == color:
+        doors = goal_doors(grid, color, choice.skill)
+        if front is not None and doors[fx, fy]:
             return DONE if front[2] == DOOR_OPEN else TOGGLE
         return approach(grid, (x, y), heading, doors, carrying, cache, choice)
     kind = (OBJECT_TO_IDX[choice.type], color)
@@ -141,6 +142,17 @@ def action(grid: np.ndarray, pos, heading: int, carrying, choice: Choice | int,
         return DONE
     targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
     return approach(grid, (x, y), heading, targets, carrying, cache, choice)
+
+
+def goal_doors(grid: np.ndarray, color: int, skill: str) -> np.ndarray:
+    """[W, H] bool: the doors "open/unlock the <colour> door" names. Colours repeat among a
+    level's doors (GoToImpUnlock often has a closed door of the locked door's colour), and only a
+    locked door can be unlocked: unlock means the locked doors of that colour while one is left,
+    open the ones that are not locked. With none of the kind left, any door of the colour."""
+    doors = (grid[..., 0] == DOOR) & (grid[..., 1] == color)
+    locked = doors & (grid[..., 2] == DOOR_LOCKED)
+    meant = locked if skill == "unlock" else doors & ~locked
+    return meant if meant.any() else doors
 
 
 def _pickup(grid, pos, heading, front, carrying, kind, cache) -> int:

@@ -5,8 +5,10 @@ They end options, score skills and drive the curriculum. Each looks only at the 
 * goto:   the agent faces an object of the named colour and type (BabyAI's GoTo condition);
 * pickup: the agent carries an object of the named colour and type;
 * open:   the agent faces a door of the named colour and that door is open;
-* unlock: as open, while the agent holds the key of that colour (a locked door opens only with
-          its key in hand, so this is the state right after unlocking it).
+* unlock: as open, while the agent holds the key of that colour and no door of that colour is
+          still locked (a locked door opens only with its key in hand, so this is the state right
+          after unlocking it; a closed but unlocked door of the same colour, opened key in hand,
+          is not the door meant, and ended options early in GoToImpUnlock, where colours repeat).
 """
 
 from __future__ import annotations
@@ -40,4 +42,9 @@ def achieved(env, choice: Choice | int) -> bool:
     opened = _is(door, "door", choice.color) and door.is_open
     if choice.skill == "open":
         return opened
-    return opened and _is(env_.carrying, "key", choice.color)  # unlock
+    return opened and _is(env_.carrying, "key", choice.color) and not _locked_door(env_, choice.color)
+
+
+def _locked_door(env, color: str) -> bool:
+    return any(cell is not None and cell.type == "door" and cell.color == color and cell.is_locked
+               for cell in env.grid.grid)

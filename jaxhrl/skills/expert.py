@@ -35,6 +35,8 @@ def make_bot(env, knows_region: bool = False, bot_class=FastBabyAIBot) -> BabyAI
     own = u.instrs
     stock = _STOCK[own.choice.skill](ObjDesc(own.choice.type, own.choice.color))
     stock.reset_verifier(u)
+    if own.choice.skill in ("open", "unlock"):
+        _keep_meant_doors(stock.desc, own.choice.skill)
     u.instrs = stock  # the bot reads the instruction only when it is built
     try:
         bot = bot_class(u)
@@ -44,6 +46,17 @@ def make_bot(env, knows_region: bool = False, bot_class=FastBabyAIBot) -> BabyAI
         bot.vis_mask[:] = known_region(u)
         bot.doors_passable = True  # it knows what lies behind closed doors: it plans through them
     return bot
+
+
+def _keep_meant_doors(desc: ObjDesc, skill: str) -> None:
+    """Narrow the bot's candidate doors to those the goal names (as `route.goal_doors`): unlock
+    means a locked door of the colour while one is left, open one that is not locked. The bot
+    heads for the closest candidate, which would otherwise often be a closed door of the locked
+    door's colour."""
+    meant = [i for i, door in enumerate(desc.obj_set) if door.is_locked == (skill == "unlock")]
+    if meant:
+        desc.obj_set = [desc.obj_set[i] for i in meant]
+        desc.obj_poss = [desc.obj_poss[i] for i in meant]
 
 
 class BotExpert:

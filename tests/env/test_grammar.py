@@ -67,3 +67,6 @@ def test_verifiers_on_hand_made_states():
     env.carrying = Key("blue")
     assert verifiers.achieved(env, grammar.index("unlock", "blue", "door"))
     assert not verifiers.achieved(env, grammar.index("open", "red", "door"))
+    env.grid.set(0, 1, Door("blue", is_locked=True))  # the blue door meant is still locked elsewhere
+    assert not verifiers.achieved(env, grammar.index("unlock", "blue", "door"))
+    assert verifiers.achieved(env, grammar.index("open", "blue", "door"))

@@ -2,6 +2,8 @@ import numpy as np
 import pytest
 from minigrid.core.world_object import Ball
 
+from support import repeated_colour_unlock_levels
+
 from jaxhrl.env import envs, grammar, route, verifiers
 
 
@@ -60,3 +62,11 @@ def test_no_route_is_no_label():
     assert route.action(grid, (1, 2), 0, None, grammar.index("goto", "red", "ball")) == route.TOGGLE
     grid[2, 2, 2] = route.DOOR_LOCKED  # locked, and no green key in hand
     assert route.action(grid, (1, 2), 0, None, grammar.index("goto", "red", "ball")) == -1
+
+
+def test_unlock_with_a_repeated_door_colour_means_the_locked_door():
+    env, found = repeated_colour_unlock_levels()
+    for seed, cell in found:
+        envs.quiet_reset(env, seed)
+        assert play(env, env.unwrapped.instrs.choice, steps=256), seed
+        assert env.unwrapped.grid.get(*cell).is_open and tuple(env.unwrapped.front_pos) == cell, seed

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 from conftest import TINY_NET, VIEW, copy_state, random_rollout
-from support import TINY, run
+from support import TINY, repeated_colour_unlock_levels, run
 
 from jaxhrl.env import envs, levels, verifiers
 from jaxhrl.env.vecenv import VecEnv
@@ -251,3 +251,17 @@ def test_dagger_frames_are_driven_by_the_learner_and_labelled_by_the_expert():
     _, metrics = demos.clone(state, net, both, epochs=1, batch=32, seed=1, held_out=0.25)
     assert 0 <= metrics["bc/held_out_accuracy_learner_driven"] <= 1
     assert 0 <= metrics["bc/held_out_accuracy_expert_driven"] <= 1
+
+
+def test_bot_expert_unlocks_the_locked_door_where_door_colours_repeat():
+    env, found = repeated_colour_unlock_levels()
+    for seed, cell in found:
+        envs.quiet_reset(env, seed)
+        bot, taken = make_bot(env, knows_region=True), None
+        for _ in range(256):
+            taken = bot.replan(taken)
+            _, reward, terminated, truncated, _ = env.step(taken)
+            if terminated or truncated:
+                break
+        assert terminated and reward > 0, seed
+        assert env.unwrapped.grid.get(*cell).is_open and tuple(env.unwrapped.front_pos) == cell, seed
