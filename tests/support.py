@@ -29,7 +29,7 @@ def run(script, *args, timeout=300):
 
 
 def repeated_colour_unlock_levels(count: int = 3):
-    """Unlock levels on GoToImpUnlock's grid where a closed, unlocked door shares the locked
+    """Unlock levels on GoToImpUnlock's grid where another door, not locked, shares the locked
     door's colour: (env, [(seed, the locked door's cell)])."""
     from jaxhrl.env import envs, levels
 
