@@ -2,7 +2,7 @@
 
 One flood fill (`region`) serves every caller; they differ only in what counts as passable:
 the achievable goals (closed doors are openable, a locked door needs its key in hand, objects
-block), the bot's known region (only walls and locked doors block), and the fast level
+can be carried out of the way), the bot's known region (only walls and locked doors block), and the fast level
 generator's reachability check (every door is passable). Used by the commanded-goal benchmark,
 the bot oracle and expert, and the far levels (goals posed as the planner poses them).
 """
@@ -43,8 +43,11 @@ def as_wh(flat, grid) -> np.ndarray:
     return np.array(flat).reshape(grid.height, grid.width).T
 
 
+MOVABLE = ("ball", "box", "key")  # picked up and set down elsewhere, as UnblockPickup's blockers must be
+
+
 def _walkable(cell, carrying) -> bool:
-    if cell is None or cell.type in ("goal", "floor"):
+    if cell is None or cell.type in ("goal", "floor") or cell.type in MOVABLE:
         return True
     if cell.type == "door":
         return not cell.is_locked or _holds_key(carrying, cell.color)
@@ -56,7 +59,8 @@ def _holds_key(carrying, color) -> bool:
 
 
 def reachable_cells(env) -> set:
-    """Cells the agent can walk to (closed doors count as openable, locked ones need the key)."""
+    """Cells the agent can walk to (closed doors count as openable, locked ones need the key, an
+    object in the way can be moved)."""
     env = env.unwrapped
     walkable = as_wh([_walkable(c, env.carrying) for c in env.grid.grid], env.grid)
     walkable[tuple(env.agent_pos)] = True

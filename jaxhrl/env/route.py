@@ -14,7 +14,11 @@ same state always gets the same action:
   open: face the door and toggle it. unlock: fetch the door's key first (a pickup, with a drop if
   needed), then open the door with it. Where colours repeat, unlock heads for the locked door
   and open for one that is not locked (`goal_doors`).
-* No route (an object blocks every way, as in UnblockPickup's blocked doors): no label (-1).
+* Objects in the way (UnblockPickup's blocked doors): where no route passes free cells, the route
+  may cross balls, boxes and keys; the expert picks up the one in its way (hands emptied first)
+  and carries it on. Whatever it drops goes on a cell beside it where it keeps the goal as
+  reachable as it was (never back into the doorway it came from).
+* No route even through objects (walls, a locked door without its key): no label (-1).
 
 Distances depend only on the grid, the goal and what is carried, so they are computed once per
 change of those (``RouteCache``), not per step.
@@ -27,13 +31,14 @@ import collections
 import numpy as np
 from minigrid.core.constants import COLOR_TO_IDX, DIR_TO_VEC, OBJECT_TO_IDX
 
-from jaxhrl.env import grammar
+from jaxhrl.env import grammar, reachability
 from jaxhrl.env.grammar import CHOICES, Choice
 
 LEFT, RIGHT, FORWARD, PICKUP, DROP, TOGGLE, DONE = range(7)  # minigrid's Actions
 DIRECTIONS = tuple(tuple(int(v) for v in vec) for vec in DIR_TO_VEC)  # headings 0..3: +x, +y, -x, -y
 EMPTY, DOOR, KEY = OBJECT_TO_IDX["empty"], OBJECT_TO_IDX["door"], OBJECT_TO_IDX["key"]
 WALKABLE = (EMPTY, OBJECT_TO_IDX["floor"], OBJECT_TO_IDX["goal"])
+MOVABLE = tuple(OBJECT_TO_IDX[kind] for kind in reachability.MOVABLE)  # what a skill can pick up
 DOOR_OPEN, DOOR_CLOSED, DOOR_LOCKED = 0, 1, 2
 UNREACHABLE = -1
 
@@ -77,24 +82,37 @@ def _turn_towards(direction: int, heading: int) -> int:
 
 
 class RouteCache:
-    """Distance maps of one env, kept while its grid, goal and carried object stay the same."""
+    """Distance maps of one env, kept while its grid stays the same (one per goal, carried object
+    and kind of route)."""
 
     def __init__(self):
-        self._key, self._dist = None, None
+        self._grid, self._maps = None, {}
 
-    def get(self, grid: np.ndarray, targets: np.ndarray, carrying, tag) -> np.ndarray:
-        key = (tag, carrying, grid.tobytes())
-        if key != self._key:
-            self._key, self._dist = key, distances(passable(grid, carrying), targets)
-        return self._dist
+    def get(self, grid: np.ndarray, targets: np.ndarray, carrying, tag, through: bool = False) -> np.ndarray:
+        """Distances to ``targets``; ``through``: the route may cross objects (not the targets)."""
+        raw = grid.tobytes()
+        if raw != self._grid:
+            self._grid, self._maps = raw, {}
+        key = (tag, carrying, through)
+        if key not in self._maps:
+            walk = passable(grid, carrying)
+            if through:
+                walk = walk | (np.isin(grid[..., 0], MOVABLE) & ~targets)
+            self._maps[key] = distances(walk, targets)
+        return self._maps[key]
 
 
 def approach(grid, pos, heading, targets, carrying, cache: RouteCache | None, tag) -> int:
     """The next action on the shortest route to face a ``targets`` cell (-1: no route); the
-    caller handles the target being in front."""
-    dist = (cache or RouteCache()).get(grid, targets, carrying, tag)
+    caller handles the target being in front. With no route through free cells, the shortest one
+    through objects: the object in the way is picked up (after a safe drop if hands are full)."""
+    cache = cache or RouteCache()
     x, y = pos
-    here = dist[x, y]  # the agent's cell is never a wall or an object
+    dist = cache.get(grid, targets, carrying, tag)
+    through = dist[x, y] == UNREACHABLE  # the agent's cell is never a wall or an object
+    if through:
+        dist = cache.get(grid, targets, carrying, tag, through=True)
+    here = dist[x, y]
     w, h = targets.shape
     if here == UNREACHABLE:
         return -1
@@ -105,14 +123,50 @@ def approach(grid, pos, heading, targets, carrying, cache: RouteCache | None, ta
             if 0 <= nx < w and 0 <= ny < h and targets[nx, ny]:
                 return _turn_towards(d, heading)
         return -1
-    for d in order:
+    steps = [d for d in order if 0 <= x + DIRECTIONS[d][0] < w and 0 <= y + DIRECTIONS[d][1] < h
+             and dist[x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]] == here - 1]
+    if not steps:
+        return -1
+    d = steps[0]
+    nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
+    blocker = through and grid[nx, ny, 0] in MOVABLE
+    if blocker and carrying is not None:  # hands full before the object in the way: drop first
+        drop = _drop_beside(grid, pos, heading, targets)
+        return LEFT if drop is None else drop
+    if d != heading:
+        return _turn_towards(d, heading)
+    if blocker:
+        return PICKUP
+    door_shut = grid[nx, ny, 0] == DOOR and grid[nx, ny, 2] != DOOR_OPEN
+    return TOGGLE if door_shut else FORWARD
+
+
+def _through_distances(grid: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Distances for empty hands through free cells and objects (not the targets)."""
+    return distances(passable(grid, None) | (np.isin(grid[..., 0], MOVABLE) & ~targets), targets)
+
+
+def _drop_beside(grid: np.ndarray, pos, heading: int, targets: np.ndarray) -> int | None:
+    """DROP, or the turn towards an empty cell beside the agent where a dropped object blocks
+    nothing on the way to ``targets`` (in front first, then right, left, behind); None if there
+    is no such cell. A cell blocks if the drop cuts the free route there is now, or if it is the
+    next cell of the route through objects (dropping there would undo the clearing)."""
+    x, y = pos
+    free = distances(passable(grid, None), targets)[x, y] != UNREACHABLE
+    through = None if free else _through_distances(grid, targets)
+    for d in (heading, (heading + 1) % 4, (heading + 3) % 4, (heading + 2) % 4):
         nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
-        if 0 <= nx < w and 0 <= ny < h and dist[nx, ny] == here - 1:
-            if d != heading:
-                return _turn_towards(d, heading)
-            door_shut = grid[nx, ny, 0] == DOOR and grid[nx, ny, 2] != DOOR_OPEN
-            return TOGGLE if door_shut else FORWARD
-    return -1
+        if grid[nx, ny, 0] != EMPTY:
+            continue
+        if free:
+            after = grid.copy()
+            after[nx, ny] = (MOVABLE[0], 0, 0)
+            if distances(passable(after, None), targets)[x, y] == UNREACHABLE:
+                continue
+        elif through[x, y] != UNREACHABLE and through[nx, ny] == through[x, y] - 1:
+            continue
+        return DROP if d == heading else _turn_towards(d, heading)
+    return None
 
 
 def action(grid: np.ndarray, pos, heading: int, carrying, choice: Choice | int,
@@ -158,19 +212,17 @@ def goal_doors(grid: np.ndarray, color: int, skill: str) -> np.ndarray:
 def _pickup(grid, pos, heading, front, carrying, kind, cache) -> int:
     if carrying == kind:
         return DONE
-    if carrying is not None:  # hands full: drop it in front, turning to an empty cell first
-        if front is not None and front[0] == EMPTY:
-            return DROP
-        x, y = pos
-        for d in ((heading + 1) % 4, (heading + 3) % 4):
-            nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
-            if grid[nx, ny, 0] == EMPTY:
-                return _turn_towards(d, heading)
-        return LEFT
+    targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
+    tag = ("pickup", kind)
+    if carrying is not None:  # hands full: drop it beside, where it blocks nothing on the way
+        drop = _drop_beside(grid, pos, heading, targets)
+        if drop is not None:
+            return drop
+        step = approach(grid, pos, heading, targets, carrying, cache, tag)  # look further on
+        return LEFT if step < 0 else step
     if front is not None and front[:2] == kind:
         return PICKUP
-    targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
-    return approach(grid, pos, heading, targets, carrying, cache, ("pickup", kind))
+    return approach(grid, pos, heading, targets, carrying, cache, tag)
 
 
 _STOCK_SKILLS = {"GoToInstr": "goto", "PickupInstr": "pickup", "OpenInstr": "open"}

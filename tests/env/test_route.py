@@ -5,6 +5,7 @@ from minigrid.core.world_object import Ball
 from support import repeated_colour_unlock_levels
 
 from jaxhrl.env import envs, grammar, route, verifiers
+from jaxhrl.env.reachability import achievable_goals
 
 
 def play(env, choice, steps: int = 128) -> bool:
@@ -70,3 +71,42 @@ def test_unlock_with_a_repeated_door_colour_means_the_locked_door():
         envs.quiet_reset(env, seed)
         assert play(env, env.unwrapped.instrs.choice, steps=256), seed
         assert env.unwrapped.grid.get(*cell).is_open and tuple(env.unwrapped.front_pos) == cell, seed
+
+
+def _blocked(env, choice) -> bool:
+    """No route through free cells to the goal's object: an object stands in the way."""
+    grid = env.unwrapped.grid.encode()
+    kind = (route.OBJECT_TO_IDX[choice.type], route.COLOR_TO_IDX[choice.color])
+    targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
+    start = tuple(env.unwrapped.agent_pos)
+    return route.distances(route.passable(grid, None), targets)[start] == route.UNREACHABLE
+
+
+def test_route_expert_clears_unblockpickups_blocked_doors():
+    # Training seeds of the test level, among them doors blocked on one side and on both sides
+    # (1008: an object before and after the door; a drop back into the doorway would loop).
+    env = envs.make_env("BabyAI-UnblockPickup-v0")
+    blocked = 0
+    for seed in range(1000, 1024):
+        envs.quiet_reset(env, seed)
+        choice = grammar.CHOICES[route.goal_of(env)]
+        if _blocked(env, choice):  # a goal the skills are commanded to reach, all the same
+            blocked += 1
+            assert route.goal_of(env) in achievable_goals(env, "pickup"), seed
+        assert play(env, route.goal_of(env), steps=256), seed
+    assert blocked >= 4  # the case this test is about occurred
+
+
+def test_a_dropped_object_never_goes_back_into_the_way():
+    grid = np.zeros((7, 5, 3), np.uint8)
+    grid[..., 0] = route.EMPTY
+    grid[[0, 6], :, 0] = grid[:, [0, 4], 0] = 2  # walls
+    grid[3, :, 0] = 2  # a wall with a doorway at (3, 2)
+    grid[3, 2] = (route.DOOR, 1, route.DOOR_OPEN)
+    grid[5, 2] = (6, 0, 0)  # the red ball to pick up, beyond the doorway
+    goal = grammar.index("pickup", "red", "ball")
+    # Holding the object just lifted from the doorway's approach (2, 2), facing it: not there.
+    action = route.action(grid, (1, 2), 0, (7, 4), goal)
+    assert action in (route.LEFT, route.RIGHT)
+    grid[2, 2] = (7, 4, 0)  # the yellow box still in the way, hands empty: lift it
+    assert route.action(grid, (1, 2), 0, None, goal) == route.PICKUP
