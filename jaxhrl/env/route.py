@@ -95,11 +95,17 @@ class RouteCache:
             self._grid, self._maps = raw, {}
         key = (tag, carrying, through)
         if key not in self._maps:
-            walk = passable(grid, carrying)
-            if through:
-                walk = walk | (np.isin(grid[..., 0], MOVABLE) & ~targets)
-            self._maps[key] = distances(walk, targets)
+            self._maps[key] = route_distances(grid, targets, carrying, through)
         return self._maps[key]
+
+
+def route_distances(grid: np.ndarray, targets: np.ndarray, carrying, through: bool = False) -> np.ndarray:
+    """Distances to ``targets`` through passable cells; ``through``: also across movable objects
+    (not the targets themselves)."""
+    walk = passable(grid, carrying)
+    if through:
+        walk = walk | (np.isin(grid[..., 0], MOVABLE) & ~targets)
+    return distances(walk, targets)
 
 
 def approach(grid, pos, heading, targets, carrying, cache: RouteCache | None, tag) -> int:
@@ -141,19 +147,14 @@ def approach(grid, pos, heading, targets, carrying, cache: RouteCache | None, ta
     return TOGGLE if door_shut else FORWARD
 
 
-def _through_distances(grid: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Distances for empty hands through free cells and objects (not the targets)."""
-    return distances(passable(grid, None) | (np.isin(grid[..., 0], MOVABLE) & ~targets), targets)
-
-
 def _drop_beside(grid: np.ndarray, pos, heading: int, targets: np.ndarray) -> int | None:
     """DROP, or the turn towards an empty cell beside the agent where a dropped object blocks
     nothing on the way to ``targets`` (in front first, then right, left, behind); None if there
     is no such cell. A cell blocks if the drop cuts the free route there is now, or if it is the
     next cell of the route through objects (dropping there would undo the clearing)."""
     x, y = pos
-    free = distances(passable(grid, None), targets)[x, y] != UNREACHABLE
-    through = None if free else _through_distances(grid, targets)
+    free = route_distances(grid, targets, None)[x, y] != UNREACHABLE
+    through = None if free else route_distances(grid, targets, None, through=True)
     for d in (heading, (heading + 1) % 4, (heading + 3) % 4, (heading + 2) % 4):
         nx, ny = x + DIRECTIONS[d][0], y + DIRECTIONS[d][1]
         if grid[nx, ny, 0] != EMPTY:
@@ -161,7 +162,7 @@ def _drop_beside(grid: np.ndarray, pos, heading: int, targets: np.ndarray) -> in
         if free:
             after = grid.copy()
             after[nx, ny] = (MOVABLE[0], 0, 0)
-            if distances(passable(after, None), targets)[x, y] == UNREACHABLE:
+            if route_distances(after, targets, None)[x, y] == UNREACHABLE:
                 continue
         elif through[x, y] != UNREACHABLE and through[nx, ny] == through[x, y] - 1:
             continue
