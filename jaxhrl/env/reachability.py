@@ -2,9 +2,10 @@
 
 One flood fill (`region`) serves every caller; they differ only in what counts as passable:
 the achievable goals (closed doors are openable, a locked door needs its key in hand, objects
-can be carried out of the way), the bot's known region (only walls and locked doors block), and the fast level
-generator's reachability check (every door is passable). Used by the commanded-goal benchmark,
-the bot oracle and expert, and the far levels (goals posed as the planner poses them).
+can be carried out of the way), the bot's known region (only walls and locked doors block), and
+the fast level generator's reachability check (every door is passable). Used by the
+commanded-goal benchmark, the bot oracle and expert, and the far levels (goals posed as the
+planner poses them).
 """
 
 from __future__ import annotations

@@ -78,8 +78,7 @@ def _blocked(env, choice) -> bool:
     grid = env.unwrapped.grid.encode()
     kind = (route.OBJECT_TO_IDX[choice.type], route.COLOR_TO_IDX[choice.color])
     targets = (grid[..., 0] == kind[0]) & (grid[..., 1] == kind[1])
-    start = tuple(env.unwrapped.agent_pos)
-    return route.distances(route.passable(grid, None), targets)[start] == route.UNREACHABLE
+    return route.route_distances(grid, targets, None)[tuple(env.unwrapped.agent_pos)] == route.UNREACHABLE
 
 
 def test_route_expert_clears_unblockpickups_blocked_doors():
