@@ -41,7 +41,8 @@ class Args:
     """Seed of levels, actions and parameters."""
     net: NetworkConfig = NetworkConfig()
     """The skill network measured (bow_film_learner_frames_per_s: the same with --net.arch bow_film;
-    grid_learner_frames_per_s: the whole-grid skill network, `GRID_SKILL`, on a 22x22 grid)."""
+    grid_learner_frames_per_s: the whole-grid skill network, `GRID_SKILL`, on a 22x22 grid;
+    grid_plan_learner_frames_per_s: the same with its route planner, --net.plan-steps 64)."""
 
 
 def env_only_steps_per_s(args: Args, fast: bool) -> float:
@@ -143,6 +144,8 @@ MEASUREMENTS = {
     "bow_film_learner_frames_per_s": lambda a: learner_frames_per_s(
         dataclasses.replace(a, net=dataclasses.replace(a.net, arch="bow_film"))),
     "grid_learner_frames_per_s": lambda a: learner_frames_per_s(dataclasses.replace(a, **GRID_SKILL), obs="grid"),
+    "grid_plan_learner_frames_per_s": lambda a: learner_frames_per_s(dataclasses.replace(
+        a, **{**GRID_SKILL, "net": dataclasses.replace(GRID_SKILL["net"], plan_steps=64)}), obs="grid"),
     "minigrid_reset_ms": lambda a: reset_ms(a, fast=False),
     "fast_reset_ms": lambda a: reset_ms(a, fast=True),
 }

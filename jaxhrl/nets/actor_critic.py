@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxhrl.env import route, vocab
+from jaxhrl.nets.route_planner import RoutePlanner
 
 NUM_ACTIONS = 7  # left, right, forward, pickup, drop, toggle, done
 NUM_OBJECT_IDS, NUM_COLOR_IDS, NUM_STATE_IDS = 11, 6, 3  # minigrid's id ranges
@@ -58,6 +59,15 @@ class NetworkConfig:
     """bow_film: residual FiLM blocks."""
     window: int = 5
     """grid: radius of the egocentric window read beside the whole grid (side 2 * window + 1)."""
+    plan_steps: int = 0
+    """grid: relaxations of the learned route planner (`route_planner`; about the longest route
+    it can follow, in cells), or 0: none (the shipped skills)."""
+    plan_grad_steps: int = 8
+    """grid: relaxations the planner's gradient goes through (the last ones; `route_planner.relax`)."""
+    plan_channels: int = 4
+    """grid: distance maps the route planner learns (e.g. to the key and to the door)."""
+    plan_radius: int = 2
+    """grid: radius of the egocentric window in which the planner's distances are read."""
     state_ids: int = NUM_STATE_IDS
     """Ids of the state channel: 3 in minigrid's encoding; the full observation (FullyObsWrapper
     style, `envs.full_image`) writes the agent's direction 0..3 there, so it needs 4."""
@@ -161,6 +171,9 @@ class GridEncoder(nn.Module):
 
     The window is gathered from the ids (no gradient through the gather, which is slow to
     differentiate on XLA:CPU) and embedded by the same layers as the grid.
+
+    Returns (features, plan): plan is the learned route planner's reading of the same cell
+    features (`route_planner.RoutePlanner`) with ``plan_steps``, else None.
     """
 
     cfg: NetworkConfig
@@ -179,13 +192,21 @@ class GridEncoder(nn.Module):
             return nn.relu(cell(x))
 
         window, direction = egocentric_window(image, self.cfg.window)
-        y = embed(image)
+        cells = embed(image)
+        pooled = cells
         for i, features in enumerate(self.cfg.conv):
-            y = nn.relu(Conv2x2(features)(y))
+            pooled = nn.relu(Conv2x2(features)(pooled))
             if i < 2:
-                y = max_pool2(y)
+                pooled = max_pool2(pooled)
         b = image.shape[0]
-        return jnp.concatenate([y.reshape(b, -1), embed(window).reshape(b, -1), jax.nn.one_hot(direction, 4)], -1)
+        features = jnp.concatenate([pooled.reshape(b, -1), embed(window).reshape(b, -1),
+                                    jax.nn.one_hot(direction, 4)], -1)
+        if not self.cfg.plan_steps:
+            return features, None
+        x, y, _ = agent_cell(image)
+        offsets = jnp.asarray(window_offsets(self.cfg.plan_radius))[direction]
+        planner = RoutePlanner(self.cfg.plan_channels, self.cfg.plan_steps, self.cfg.plan_grad_steps)
+        return features, planner(cells, jnp.stack([x, y], -1), offsets)
 
 
 AGENT_OBJECT_ID = 10  # minigrid's OBJECT_TO_IDX["agent"]
@@ -205,19 +226,24 @@ def window_offsets(radius: int):
     return out
 
 
-def egocentric_window(image, radius: int):
-    """ids [B, W, H, 3] of a whole grid -> (ids [B, S, S, 3] of the window around its agent,
-    rotated to the agent's heading (cells beyond the grid: 0, "unseen"), headings [B])."""
+def agent_cell(image):
+    """ids [B, W, H, 3] of a whole grid -> the agent's x [B], y [B] and heading [B]."""
     b, _, h, _ = image.shape
     agent = image[..., 0] == AGENT_OBJECT_ID  # one cell each
     where = jnp.argmax(agent.reshape(b, -1), axis=-1)
     x, y = where // h, where % h
-    direction = image[jnp.arange(b), x, y, 2] % 4
+    return x, y, image[jnp.arange(b), x, y, 2] % 4
+
+
+def egocentric_window(image, radius: int):
+    """ids [B, W, H, 3] of a whole grid -> (ids [B, S, S, 3] of the window around its agent,
+    rotated to the agent's heading (cells beyond the grid: 0, "unseen"), headings [B])."""
+    x, y, direction = agent_cell(image)
     offsets = jnp.asarray(window_offsets(radius))[direction]  # [B, S, S, 2]
     padded = jnp.pad(image, ((0, 0), (radius, radius), (radius, radius), (0, 0)))
     xs = x[:, None, None] + radius + offsets[..., 0]
     ys = y[:, None, None] + radius + offsets[..., 1]
-    return padded[jnp.arange(b)[:, None, None], xs, ys], direction
+    return padded[jnp.arange(image.shape[0])[:, None, None], xs, ys], direction
 
 
 class GoalEncoder(nn.Module):
@@ -323,17 +349,27 @@ class ActorCritic(nn.Module):
         t, b = image.shape[:2]
         goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
         frames = image.reshape(t * b, *image.shape[2:])
+        plan = None
         if self.cfg.arch == "bow_film":
             features = BowFilmEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
         elif self.cfg.arch == "grid":
-            features = GridEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
+            features, plan = GridEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
         else:
             features = ImageEncoder(self.cfg)(frames, goal.reshape(t * b, -1) if self.cfg.film else None)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
+        plan = None if plan is None else plan.reshape(t, b, -1)
         if self.cfg.memory:
+            if plan is not None:
+                features = jnp.concatenate([features, plan], -1)
             carry, memory = ResetLSTM(self.cfg.memory)(carry, (features, reset))  # [T, B, M]
         else:  # no memory: the (empty) carry passes through
-            memory = nn.relu(nn.Dense(self.cfg.head * 2, name="torso")(features))
+            torso = nn.Dense(self.cfg.head * 2, name="torso")(features)
+            if plan is not None:
+                # Zero at first: a network warm-started from one without the planner (whose
+                # parameters it takes, `training.warm_start`) starts out acting exactly as it did.
+                torso += nn.Dense(self.cfg.head * 2, use_bias=False, kernel_init=nn.initializers.zeros,
+                                  name="torso_plan")(plan)
+            memory = nn.relu(torso)
         x = jnp.concatenate([memory, goal], axis=-1)
         logits = nn.Dense(NUM_ACTIONS, name="actor_out")(nn.tanh(nn.Dense(self.cfg.head, name="actor")(x)))
         value = nn.Dense(1, name="critic_out")(nn.tanh(nn.Dense(self.cfg.head, name="critic")(x)))

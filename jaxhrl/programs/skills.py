@@ -8,6 +8,7 @@ Writes <run-dir>/metrics.jsonl, <run-dir>/tensorboard/ and orbax checkpoints in 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 
@@ -40,6 +41,8 @@ def validate(cfg: PolicyTrainConfig) -> PolicyTrainConfig:
         raise cli.UsageError("--imitation.dagger-frames needs --imitation.demo-frames (they are cloned together)")
     if cfg.imitation.expert == "route" and cfg.obs == "view":
         raise cli.UsageError("--imitation.expert route needs a whole-grid observation (--obs grid or full)")
+    if cfg.net.plan_steps and cfg.net.arch != "grid":
+        raise cli.UsageError("--net.plan-steps needs --net.arch grid (the planner reads the whole grid)")
     if cfg.obs == "grid":
         if cfg.net.arch != "grid":
             raise cli.UsageError("--obs grid needs --net.arch grid")
@@ -63,6 +66,9 @@ def check_canvas(cfg: PolicyTrainConfig) -> None:
                                  "(the grid canvas with --obs grid)")
 
 
+PLAN_FIELDS = ("plan_steps", "plan_grad_steps", "plan_channels", "plan_radius")  # the route planner's --net
+
+
 def check_warm_start(cfg: PolicyTrainConfig) -> None:
     source = pathlib.Path(cfg.warm_start.run)
     if not (source / "config.json").exists() or not (source / "checkpoints").is_dir():
@@ -71,7 +77,10 @@ def check_warm_start(cfg: PolicyTrainConfig) -> None:
         source_net = network_config(read_config(source))
     except run_config.ConfigError as err:
         raise cli.UsageError(str(err)) from None
-    if source_net != network_config(cfg):
+    target = network_config(cfg)
+    if target.plan_steps and not source_net.plan_steps and not target.memory:  # a route planner added
+        target = dataclasses.replace(target, **{f: getattr(source_net, f) for f in PLAN_FIELDS})
+    if source_net != target:
         raise cli.UsageError(f"--warm-start.run {str(source)!r} has another --net or --obs than this run")
 
 

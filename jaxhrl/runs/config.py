@@ -68,6 +68,7 @@ RANGES: dict[str, Range] = {
     "pickup_bias": ANY,
     "id_embed": NON_NEGATIVE,  # 0: one-hot ids
     "memory": NON_NEGATIVE,  # 0: no LSTM (a policy that sees the whole grid)
+    "plan_steps": NON_NEGATIVE,  # 0: no route planner
     "ImitationConfig.frames": NON_NEGATIVE,  # 0: no imitation
     "demo_frames": NON_NEGATIVE,  # 0: no offline demonstrations
     "dagger_frames": NON_NEGATIVE,  # 0: cloning on the expert's demonstrations only

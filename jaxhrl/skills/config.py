@@ -20,7 +20,8 @@ SKILLS = grammar.SKILLS
 class WarmStartConfig:
     run: pathlib.Path | None = None
     """Start a new run from the latest parameters of another run with the same --net (e.g.
-    skills/goto for pickup); the optimiser starts fresh and frames count from 0."""
+    skills/goto for pickup), or the same plus a route planner (--net.plan-steps), which then
+    starts adding nothing; the optimiser starts fresh and frames count from 0."""
     pickup_bias: float = 0.0
     """Added to the pickup action's logit bias after loading (to start pickup from goto's weights,
     which walk up to the goal but never press pickup)."""

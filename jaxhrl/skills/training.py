@@ -14,6 +14,7 @@ import zlib
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import traverse_util
 from minigrid.core.actions import Actions
 
 from jaxhrl.env import envs, levels
@@ -46,11 +47,23 @@ def warm_start(state, cfg: PolicyTrainConfig):
     """``state`` with the parameters of ``cfg.warm_start.run``'s latest checkpoint, the pickup
     logit bias raised by ``cfg.warm_start.pickup_bias``; optimiser state and step stay fresh."""
     checkpointer = Checkpointer(cfg.warm_start.run / "checkpoints")
-    params = jax.tree.map(jnp.asarray, checkpointer.restore_params())
+    params = with_added_modules(state.params, jax.tree.map(jnp.asarray, checkpointer.restore_params()))
     checkpointer.close()
     head = params["params"]["actor_out"]
     head = {**head, "bias": head["bias"].at[int(Actions.pickup)].add(cfg.warm_start.pickup_bias)}
     return state.replace(params={**params, "params": {**params["params"], "actor_out": head}})
+
+
+def with_added_modules(fresh, restored):
+    """``restored`` parameters, plus those of modules the new network adds (e.g. the route planner
+    of --net.plan-steps), which keep their fresh initialisation. Every restored parameter must
+    fit the new network as it is (ValueError otherwise): a warm start may add, never change."""
+    new, old = traverse_util.flatten_dict(fresh), traverse_util.flatten_dict(restored)
+    unfit = [k for k in old if k not in new or new[k].shape != old[k].shape]
+    if unfit:
+        raise ValueError(f"the warm start's parameters do not fit this --net: {'/'.join(unfit[0])} "
+                         f"and {len(unfit) - 1} more")
+    return traverse_util.unflatten_dict({**new, **old})
 
 
 def clone_demos(cfg: PolicyTrainConfig, run: Run, network, state, act, host: dict):

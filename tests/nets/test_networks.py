@@ -169,7 +169,8 @@ def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_
     enc = GridEncoder(cfg)
     frames, goal = image.reshape(6, 10, 10, 3), np.zeros((6, 16), np.float32)
     p = enc.init(jax.random.key(1), frames, goal)
-    feats = enc.apply(p, frames, goal)
+    feats, plan = enc.apply(p, frames, goal)
+    assert plan is None
     agent = frames[..., 0] == 10
     directions = (frames[..., 2] % 4 * agent).sum(axis=(1, 2))
     np.testing.assert_array_equal(np.argmax(feats[:, -4:], -1), directions)

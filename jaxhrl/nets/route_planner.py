@@ -1,0 +1,95 @@
+"""A learned route planner for the whole-grid skill network: value iteration in min-plus form.
+
+The whole-grid encoder (`actor_critic.GridEncoder`) sees every cell, but it reads the grid
+through pooled convolutions and an MLP, and on a 3x3-room grid its failures are routes: it heads
+for a doorway whose far side a ball blocks, or for the room that is nearest as the crow flies,
+and turns on the spot. Following a shortest route takes as many steps of reasoning as the route
+has cells, which a fixed stack of small convolutions cannot do. A value-iteration network
+(Tamar et al., 2016) builds those steps into the network: from the goal-conditioned cell features
+it computes, per channel, a cost to enter each cell and a cost of ending at it (low at the
+goal's cells), then relaxes a distance map over the four neighbours a fixed number of times,
+
+    D <- min(end, enter + min over neighbours of D),
+
+which with ``enter`` = 1 on free cells, a large cost on walls and ``end`` = 0 on the goal is the
+shortest-route distance, the route expert's own map (`route.route_distances`). Here both maps are
+learned (several channels: e.g. one for the key and one for the door an unlock needs), and the
+network reads the distances around the agent, relative to its own cell, in its egocentric frame:
+which neighbour lies on a shorter route.
+
+Everything is elementwise or a shift, so it stays fast on XLA:CPU inside the update's loops.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+OUTSIDE = 1e4  # distance beyond the grid's edge (the canvas is walled anyway)
+
+
+def relax(end, enter, steps: int, grad_steps: int | None = None):
+    """[B, W, H, C] costs -> [B, W, H, C] distances after ``steps`` min-plus relaxations over the
+    four neighbours (a cell ``steps`` or more cells from every low ``end`` keeps its ``end``).
+
+    ``grad_steps``: differentiate through the last that many relaxations only, the earlier ones
+    held constant (a truncated, "Jacobian-free" gradient of an iterated map, as for fixed-point
+    networks: costs then learn from the route's last cells before the reading window, and the
+    whole backward pass costs that many steps instead of ``steps``; measured in docs/skills.md).
+    None: through all of them."""
+
+    def step(_, dist, end=end, enter=enter):
+        padded = jnp.pad(dist, ((0, 0), (1, 1), (1, 1), (0, 0)), constant_values=OUTSIDE)
+        nearest = jnp.minimum(jnp.minimum(padded[:, :-2, 1:-1], padded[:, 2:, 1:-1]),
+                              jnp.minimum(padded[:, 1:-1, :-2], padded[:, 1:-1, 2:]))
+        return jnp.minimum(end, enter + nearest)
+
+    held = 0 if grad_steps is None else max(steps - grad_steps, 0)
+    dist = end
+    if held:
+        frozen_end, frozen_enter = jax.lax.stop_gradient(end), jax.lax.stop_gradient(enter)
+        dist = jax.lax.fori_loop(0, held, lambda i, d: step(i, d, frozen_end, frozen_enter), frozen_end)
+    return jax.lax.fori_loop(0, steps - held, step, dist)
+
+
+def egocentric_readout(dist, agent_xy, offsets):
+    """Distances [B, W, H, C] read at the egocentric window cells ``agent_xy`` [B, 2] +
+    ``offsets`` [B, S, S, 2] (heading-rotated, `actor_critic.window_offsets`), minus the distance
+    at the agent's own cell: [B, S, S, C], 0 beyond the grid. A one-hot matrix product rather
+    than a gather, so that its gradient is a product too (a gather's is slow on XLA:CPU)."""
+    b, w, h, c = dist.shape
+    xs = agent_xy[:, 0, None, None] + offsets[..., 0]
+    ys = agent_xy[:, 1, None, None] + offsets[..., 1]
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    cells = jnp.where(inside, xs * h + ys, -1).reshape(b, -1)  # -1: a zero row of the one-hot
+    pick = jax.nn.one_hot(cells, w * h, dtype=dist.dtype)  # [B, S*S, W*H]
+    flat = dist.reshape(b, w * h, c)
+    own = flat[jnp.arange(b), agent_xy[:, 0] * h + agent_xy[:, 1]]  # [B, C]
+    window = jnp.einsum("bkn,bnc->bkc", pick, flat) - own[:, None] * inside.reshape(b, -1, 1)
+    return window.reshape(*offsets.shape[:3], c)
+
+
+class RoutePlanner(nn.Module):
+    """Goal-conditioned cell features [B, W, H, F] -> route features [B, S * S * channels]."""
+
+    channels: int
+    steps: int
+    grad_steps: int | None = None
+
+    @nn.compact
+    def __call__(self, cells, agent_xy, offsets):
+        # softplus keeps both costs positive; the +0.1 keeps every step of a route costing
+        # something, so a distance map cannot go flat. At the start, ending costs about 3 and
+        # varies by about 0.4 from cell to cell, and a step costs about 0.12: were the ending costs
+        # nearly the same everywhere, no route would be shorter than ending at once, and the
+        # entering costs would get no gradient at all.
+        spread = nn.initializers.variance_scaling(16.0, "fan_in", "truncated_normal")
+        end = jax.nn.softplus(nn.Dense(self.channels, kernel_init=spread,
+                                       bias_init=nn.initializers.constant(3.0), name="end")(cells))
+        enter = jax.nn.softplus(nn.Dense(self.channels, bias_init=nn.initializers.constant(-4.0),
+                                         name="enter")(cells)) + 0.1
+        dist = relax(end, enter, self.steps, self.grad_steps)
+        window = egocentric_readout(dist, agent_xy, offsets)
+        # tanh: what matters is which neighbour is nearer, not by how much a wall is.
+        return jnp.tanh(window).reshape(cells.shape[0], -1)
