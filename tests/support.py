@@ -1,5 +1,5 @@
-"""Helpers shared by the test modules: the repository root, the tiny skill-run flags, and
-running a program in a subprocess with the shared XLA cache."""
+"""Helpers shared by the test modules: the repository root, the tiny skill-run flags, running a
+program in a subprocess with the shared XLA cache, and real grids for the networks."""
 
 import os
 import pathlib
@@ -46,3 +46,18 @@ def repeated_colour_unlock_levels(count: int = 3):
                 return env, found
     raise AssertionError("no level with a repeated door colour")
 
+
+
+def grid_images(t: int = 2, b: int = 2, canvas: int = 10):
+    """Whole-grid id images [t, b, canvas, canvas, 3] of real 8x8 GoToObj grids (episodes 0 .. t*b-1),
+    padded to the canvas."""
+    import numpy as np
+
+    from jaxhrl.env import envs
+
+    env = envs.make_env("BabyAI-GoToObj-v0")
+    images = []
+    for i in range(t * b):
+        envs.quiet_reset(env, i)
+        images.append(envs.grid_image(env, canvas))
+    return np.stack(images).reshape(t, b, canvas, canvas, 3)

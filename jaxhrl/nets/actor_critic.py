@@ -191,7 +191,8 @@ class GridEncoder(nn.Module):
             x = nn.relu(bow(onehot) * (1.0 + scale[:, None, None]) + shift[:, None, None])
             return nn.relu(cell(x))
 
-        window, direction = egocentric_window(image, self.cfg.window)
+        x, y, direction = agent_cell(image)
+        window = egocentric_window(image, x, y, direction, self.cfg.window)
         cells = embed(image)
         pooled = cells
         for i, features in enumerate(self.cfg.conv):
@@ -203,7 +204,6 @@ class GridEncoder(nn.Module):
                                     jax.nn.one_hot(direction, 4)], -1)
         if not self.cfg.plan_steps:
             return features, None
-        x, y, _ = agent_cell(image)
         offsets = jnp.asarray(window_offsets(self.cfg.plan_radius))[direction]
         planner = RoutePlanner(self.cfg.plan_channels, self.cfg.plan_steps, self.cfg.plan_grad_steps)
         return features, planner(cells, jnp.stack([x, y], -1), offsets)
@@ -235,15 +235,15 @@ def agent_cell(image):
     return x, y, image[jnp.arange(b), x, y, 2] % 4
 
 
-def egocentric_window(image, radius: int):
-    """ids [B, W, H, 3] of a whole grid -> (ids [B, S, S, 3] of the window around its agent,
-    rotated to the agent's heading (cells beyond the grid: 0, "unseen"), headings [B])."""
-    x, y, direction = agent_cell(image)
+def egocentric_window(image, x, y, direction, radius: int):
+    """ids [B, W, H, 3] of a whole grid and its agent's cell and heading (`agent_cell`) -> ids
+    [B, S, S, 3] of the window around the agent, rotated to its heading (cells beyond the grid: 0,
+    "unseen")."""
     offsets = jnp.asarray(window_offsets(radius))[direction]  # [B, S, S, 2]
     padded = jnp.pad(image, ((0, 0), (radius, radius), (radius, radius), (0, 0)))
     xs = x[:, None, None] + radius + offsets[..., 0]
     ys = y[:, None, None] + radius + offsets[..., 1]
-    return padded[jnp.arange(image.shape[0])[:, None, None], xs, ys], direction
+    return padded[jnp.arange(image.shape[0])[:, None, None], xs, ys]
 
 
 class GoalEncoder(nn.Module):

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import TINY_NET, VIEW
+from support import grid_images
 
 from jaxhrl.nets.actor_critic import ActorCritic, Conv2x2, GoalEncoder, ResetLSTM, max_pool2
 
@@ -133,17 +134,6 @@ def test_hoisted_lstm_equals_flax_optimized_lstm_cell_with_its_parameters():
     chex.assert_trees_all_close(out_carry, expected_carry, atol=1e-5)
 
 
-def _grid_net_inputs(rng, t=3, b=2, canvas=10):
-    from jaxhrl.env import envs
-
-    images = []
-    for i in range(t * b):
-        env = envs.make_env("BabyAI-GoToObj-v0")  # 8x8, padded to the canvas
-        envs.quiet_reset(env, i)
-        images.append(envs.grid_image(env, canvas))
-    return np.stack(images).reshape(t, b, canvas, canvas, 3)
-
-
 def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_heading():
     from jaxhrl.env import envs
     from jaxhrl.nets.actor_critic import GridEncoder, NetworkConfig
@@ -151,7 +141,7 @@ def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_
     cfg = NetworkConfig(arch="grid", memory=0, conv=(8, 8, 8), channels=8, goal=16, word_embed=8, head=16,
                         state_ids=envs.GRID_STATE_IDS)
     net = ActorCritic(cfg)
-    image = _grid_net_inputs(np.random.default_rng(0))
+    image = grid_images(t=3)
     carry = ResetLSTM.initial_carry(2, 0)
     tokens = np.array([[2, 3, 4, 5], [2, 3, 4, 6]], np.int32)
     args = (tokens, tokens != 0, np.zeros((3, 2), np.int32), np.zeros((3, 2), bool))
@@ -177,7 +167,7 @@ def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_
 
 
 def test_egocentric_window_is_centred_on_the_agent_and_turns_with_it():
-    from jaxhrl.nets.actor_critic import egocentric_window
+    from jaxhrl.nets.actor_critic import agent_cell, egocentric_window
 
     grid = np.zeros((1, 9, 9, 3), np.uint8)
     grid[..., 0] = 1  # empty
@@ -187,8 +177,8 @@ def test_egocentric_window_is_centred_on_the_agent_and_turns_with_it():
     for heading in range(4):
         turned = np.rot90(grid[0], k=heading).copy()  # the same scene turned with the agent: +x to +y, ...
         turned[..., 2] = np.where(turned[..., 0] == 10, heading, turned[..., 2])
-        win, direction = egocentric_window(jnp.asarray(turned[None]), 2)
-        win = np.asarray(win[0])
+        x, y, direction = agent_cell(jnp.asarray(turned[None]))
+        win = np.asarray(egocentric_window(jnp.asarray(turned[None]), x, y, direction, 2)[0])
         assert int(direction[0]) == heading
         assert tuple(win[2, 2]) == (10, 0, heading)  # (u, v) = (0, 0): the agent
         assert tuple(win[2, 4]) == (6, 0, 0)  # v = +2: two cells ahead
@@ -197,5 +187,5 @@ def test_egocentric_window_is_centred_on_the_agent_and_turns_with_it():
     corner = np.zeros((1, 5, 5, 3), np.uint8)
     corner[..., 0] = 1
     corner[0, 1, 1] = (10, 0, 3)
-    win, _ = egocentric_window(jnp.asarray(corner), 3)
+    win = egocentric_window(jnp.asarray(corner), *agent_cell(jnp.asarray(corner)), 3)
     assert (np.asarray(win)[0, ..., 0] == 0).any()

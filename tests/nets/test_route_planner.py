@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from support import grid_images
 
 from jaxhrl.env import envs, route
 from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, window_offsets
@@ -70,15 +71,9 @@ def test_readout_is_relative_to_the_agent_and_turns_with_it():
     assert (corner[0, :, 0, 0] == 0).all()  # behind the agent lies outside the grid: 0
 
 
-def _grid_inputs(t=2, b=2, canvas=10):
-    images = []
-    for i in range(t * b):
-        env = envs.make_env("BabyAI-GoToObj-v0")
-        envs.quiet_reset(env, i)
-        images.append(envs.grid_image(env, canvas))
+def _grid_inputs(t=2, b=2):
     tokens = np.array([[2, 3, 4, 5], [2, 3, 4, 6]], np.int32)
-    args = (tokens, tokens != 0, np.zeros((t, b), np.int32), np.zeros((t, b), bool))
-    return np.stack(images).reshape(t, b, canvas, canvas, 3), args
+    return grid_images(t, b), (tokens, tokens != 0, np.zeros((t, b), np.int32), np.zeros((t, b), bool))
 
 
 def test_a_planner_added_to_a_warm_start_changes_nothing_until_it_learns():
@@ -101,3 +96,12 @@ def test_a_planner_added_to_a_warm_start_changes_nothing_until_it_learns():
     chex.assert_shape(ActorCritic(planned).apply(merged, carry, image, *args)[1], (2, 2, 7))
     with pytest.raises(ValueError, match="do not fit"):
         with_added_modules(old, fresh)  # dropping modules is no warm start
+
+
+def test_the_warm_start_check_knows_every_route_planner_field():
+    import dataclasses
+
+    from jaxhrl.programs.skills import PLAN_FIELDS
+
+    planner_fields = {f.name for f in dataclasses.fields(NetworkConfig) if f.name.startswith("plan_")}
+    assert set(PLAN_FIELDS) == planner_fields  # a new planner option must be copied by check_warm_start too
