@@ -47,7 +47,6 @@ def repeated_colour_unlock_levels(count: int = 3):
     raise AssertionError("no level with a repeated door colour")
 
 
-
 def grid_images(t: int = 2, b: int = 2, canvas: int = 10):
     """Whole-grid id images [t, b, canvas, canvas, 3] of real 8x8 GoToObj grids (episodes 0 .. t*b-1),
     padded to the canvas."""
