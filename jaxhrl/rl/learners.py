@@ -259,6 +259,11 @@ class ImitationConfig:
     demo_noise: float = 0.25
     """Probability of a random move instead of the expert's while demonstrating (the label stays
     the expert's): states just off its route, where a learner drifts."""
+    demo_noise_actions: int = 3
+    """The random action is drawn from minigrid's first this many actions: 3 moves (left, right,
+    forward); 6 adds pickup, drop and toggle, so that the demonstrations also show the expert
+    putting down an object it would never have picked up, fetching a key it dropped, and
+    reopening a door it closed: the mistakes a sampling learner makes with its hands."""
     demo_batch: int = 256
     """Frames per cloning step."""
     demo_lr_decay: bool = False

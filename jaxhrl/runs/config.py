@@ -74,6 +74,7 @@ RANGES: dict[str, Range] = {
     "dagger_frames": NON_NEGATIVE,  # 0: cloning on the expert's demonstrations only
     "critic_warmup": NON_NEGATIVE,  # 0: PPO trains actor and critic from its first update
     "demo_noise": FRACTION,
+    "demo_noise_actions": Range(1, 6, True, True),  # left, right, forward, pickup, drop, toggle
     "expert_start": FRACTION,
     "expert_end": FRACTION,
     "rmsprop_decay": Range(0, 1, True, False),

@@ -3,9 +3,10 @@
 The first phase of a whole-grid skill's imitation (``--imitation.demo-frames``): the expert
 (`env.route`) drives ``num_envs`` envs of the level, taking a random move instead of its own with
 probability ``noise`` (its label stays its own), so the demonstrations also cover states just off
-its route, the ones a learner drifts into. Generation runs in ``workers`` processes, each with its
-own seed stream; the set is kept in the run folder (``demos.npz``) so a resumed run does not
-regenerate it. Cloning is several epochs of shuffled minibatches of single frames (the expert
+its route, the ones a learner drifts into; with ``noise_actions`` 6 the random action may also be
+a pickup, drop or toggle, whose undoing the expert then shows. Generation runs in ``workers``
+processes, each with its own seed stream; the set is kept in the run folder (``demos.npz``) so a
+resumed run does not regenerate it. Cloning is several epochs of shuffled minibatches of single frames (the expert
 is Markov and the network has no memory, so frames need not come in sequences), with a held-out
 slice of the set for the accuracy.
 
@@ -32,10 +33,11 @@ MOVES = 3  # left, right, forward: the noise moves
 
 
 def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num_envs: int = 32,
-             learner: tuple | None = None) -> dict:
+             learner: tuple | None = None, noise_actions: int = MOVES) -> dict:
     """``frames`` labelled frames (image uint8 [F, canvas, canvas, 3], goal [F], action [F]) of
     the route expert driving ``env_id`` on training seeds of stream ``seed``; unlabelled states
-    (no route) are skipped, their action drawn at random. ``learner`` = (network config, params):
+    (no route) are skipped, their action drawn at random. ``noise_actions``: the random action is
+    one of minigrid's first that many (3: the moves). ``learner`` = (network config, params):
     that policy drives instead (its own seed stream), the expert only labels."""
     from jaxhrl.env.vecenv import VecEnv
 
@@ -57,10 +59,11 @@ def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num
         actions.append(label[ok])
         kept += int(ok.sum())
         noisy = rng.random(num_envs) < noise
+        random = rng.integers(0, noise_actions, num_envs)  # with the moves only, the stream of before
         if drive is None:
-            move = np.where(noisy | ~ok, rng.integers(0, MOVES, num_envs), label)
+            move = np.where(noisy | ~ok, random, label)
         else:
-            move = np.where(noisy, rng.integers(0, MOVES, num_envs), drive(obs, reset))
+            move = np.where(noisy, random, drive(obs, reset))
         step = vec.step(move)
         obs, reset = step.obs, step.terminated | step.truncated
     return {name: np.concatenate(parts)[:frames] for name, parts in
@@ -89,15 +92,16 @@ def _learner_driver(net_cfg, params, num_envs: int, seed: int):
 
 
 def generate_parallel(env_id: str, frames: int, seed: int, noise: float, canvas: int, workers: int,
-                      learner: tuple | None = None) -> dict:
+                      learner: tuple | None = None, noise_actions: int = MOVES) -> dict:
     """`generate` split over ``workers`` processes (seeds ``seed * 1000 + k``), concatenated."""
     if workers <= 1:
-        return generate(env_id, frames, seed * 1000, noise, canvas, learner=learner)
+        return generate(env_id, frames, seed * 1000, noise, canvas, learner=learner, noise_actions=noise_actions)
     shares = _split(frames, workers)
     ctx = multiprocessing.get_context("spawn")  # no forked JAX runtime in the workers
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         parts = list(pool.map(generate, [env_id] * workers, shares, [seed * 1000 + k for k in range(workers)],
-                              [noise] * workers, [canvas] * workers, [32] * workers, [learner] * workers))
+                              [noise] * workers, [canvas] * workers, [32] * workers, [learner] * workers,
+                              [noise_actions] * workers))
     return _concatenate(parts)
 
 
@@ -111,26 +115,28 @@ def _concatenate(parts: list[dict]) -> dict:
 
 
 def generate_mixture(env_ids: list[str], frames: int, seed: int, noise: float, canvas: int, workers: int,
-                     learner: tuple | None = None) -> dict:
+                     learner: tuple | None = None, noise_actions: int = MOVES) -> dict:
     """`generate_parallel` on each level of ``env_ids`` in turn, ``frames`` split equally."""
     shares = _split(frames, len(env_ids))
-    return _concatenate([generate_parallel(env_id, share, seed, noise, canvas, workers, learner)
+    return _concatenate([generate_parallel(env_id, share, seed, noise, canvas, workers, learner, noise_actions)
                          for env_id, share in zip(env_ids, shares)])
 
 
 def load_or_generate(path: pathlib.Path, env_ids: list[str], frames: int, seed: int, noise: float, canvas: int,
-                     workers: int, learner: tuple | None = None, learner_tag: str = "") -> dict:
+                     workers: int, learner: tuple | None = None, learner_tag: str = "",
+                     noise_actions: int = MOVES) -> dict:
     """The demonstration set at ``path`` if it is the one asked for, else a new one saved there
     (written to a temporary name first: a kill never leaves half a file under ``path``).
     ``learner_tag`` names the driving policy (its run and step), so that a set driven by another
     policy is not taken for this one."""
     meta = [" ".join(env_ids), str(frames), str(seed), str(noise), str(canvas), str(max(workers, 1))]
+    meta += [f"noise actions {noise_actions}"] if noise_actions != MOVES else []  # sets saved before it stay valid
     meta = np.array(meta + ([f"learner {learner_tag}"] if learner is not None else []))
     if path.exists():
         with np.load(path) as saved:
             if saved["meta"].tolist() == meta.tolist():
                 return {key: saved[key] for key in ("image", "goal", "action")}
-    demos = generate_mixture(env_ids, frames, seed, noise, canvas, workers, learner)
+    demos = generate_mixture(env_ids, frames, seed, noise, canvas, workers, learner, noise_actions)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, meta=meta, **demos)
     tmp.replace(path)

@@ -74,7 +74,7 @@ def clone_demos(cfg: PolicyTrainConfig, run: Run, network, state, act, host: dic
     run.bar.set_description(f"{cfg.name} demonstrations")
     levels = list(im.demo_envs or [cfg.env])
     data = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "demos.npz", levels, im.demo_frames, cfg.seed,
-                                  im.demo_noise, cfg.view, im.demo_workers)
+                                  im.demo_noise, cfg.view, im.demo_workers, noise_actions=im.demo_noise_actions)
     if im.dagger_frames:
         learner = (network.cfg, jax.device_get(state.params))
         driven = demos.load_or_generate(pathlib.Path(cfg.run_dir) / "dagger.npz", levels, im.dagger_frames,

@@ -202,6 +202,20 @@ def test_a_demonstration_mixture_splits_its_frames_equally_over_the_levels_in_or
     assert (beyond_8x8[:51] == wall).all() and not (beyond_8x8[51:] == wall).all()
 
 
+def test_noise_with_the_hand_actions_makes_the_expert_demonstrate_putting_down_a_wrong_object():
+    from jaxhrl.env.route import DROP
+    from jaxhrl.skills import demos
+
+    # Every step random: with the moves alone the agent never holds anything, so the expert never
+    # drops; with pickup, drop and toggle among them it picks up distractors, and the labels then
+    # show the expert getting rid of them before its goal.
+    level = "JaxHRL-Pickup-1x1-N3-v0"
+    moves = demos.generate(level, 1024, seed=3, noise=1.0, canvas=8)
+    hands = demos.generate(level, 1024, seed=3, noise=1.0, canvas=8, noise_actions=6)
+    assert not (moves["action"] == DROP).any()
+    assert (hands["action"] == DROP).sum() >= 5
+
+
 def test_cloning_with_a_decaying_rate_fits_the_demonstrations_and_leaves_the_online_optimiser_alone():
     from jaxhrl.skills import demos
 
