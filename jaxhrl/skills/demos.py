@@ -6,9 +6,9 @@ probability ``noise`` (its label stays its own), so the demonstrations also cove
 its route, the ones a learner drifts into; with ``noise_actions`` 6 the random action may also be
 a pickup, drop or toggle, whose undoing the expert then shows. Generation runs in ``workers``
 processes, each with its own seed stream; the set is kept in the run folder (``demos.npz``) so a
-resumed run does not regenerate it. Cloning is several epochs of shuffled minibatches of single frames (the expert
-is Markov and the network has no memory, so frames need not come in sequences), with a held-out
-slice of the set for the accuracy.
+resumed run does not regenerate it. Cloning is several epochs of shuffled minibatches of single
+frames (the expert is Markov and the network has no memory, so frames need not come in
+sequences), with a held-out slice of the set for the accuracy.
 
 ``learner`` turns a generation into one round of DAgger with aggregation: a policy (the run's
 warm start) drives instead of the expert, its actions sampled as at evaluation, and the expert
@@ -59,11 +59,11 @@ def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num
         actions.append(label[ok])
         kept += int(ok.sum())
         noisy = rng.random(num_envs) < noise
-        random = rng.integers(0, noise_actions, num_envs)  # with the moves only, the stream of before
+        random_action = rng.integers(0, noise_actions, num_envs)  # moves only: the stream of before
         if drive is None:
-            move = np.where(noisy | ~ok, random, label)
+            move = np.where(noisy | ~ok, random_action, label)
         else:
-            move = np.where(noisy, random, drive(obs, reset))
+            move = np.where(noisy, random_action, drive(obs, reset))
         step = vec.step(move)
         obs, reset = step.obs, step.terminated | step.truncated
     return {name: np.concatenate(parts)[:frames] for name, parts in
