@@ -98,6 +98,11 @@ class Figure4Config:
     """Gymnasium ids of the levels."""
     methods: tuple[str, ...] = tuple(METHODS)
     """Methods to run, among flat-ppo, flat-a2c, dqn, llm-dqn, bot-dqn, dial-dqn, llm, bot."""
+    summary_methods: tuple[str, ...] = tuple(METHODS)
+    """Methods every summary covers besides --methods (their finished runs, the rest listed as not
+    finished yet), so that a command running part of the grid never writes its record over the
+    rest's. A grid of some methods only (e.g. denser evaluations of the first frames, in its own
+    --run-root and --archive) names just those."""
     seeds: tuple[int, ...] = SEEDS
     """Seeds of the trained methods."""
     frames: int = 1_000_000
@@ -160,9 +165,10 @@ def validate(cfg: Figure4Config) -> None:
             envs.check_env_id(level)
         except ValueError as err:
             raise cli.UsageError(str(err)) from None
-    unknown = [m for m in cfg.methods if m not in METHODS]
-    if unknown:
-        raise cli.UsageError(f"--methods: unknown {' '.join(unknown)} (choose among {' '.join(METHODS)})")
+    for flag, methods in (("--methods", cfg.methods), ("--summary-methods", cfg.summary_methods)):
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise cli.UsageError(f"{flag}: unknown {' '.join(unknown)} (choose among {' '.join(METHODS)})")
     for name in ("frames", "log_interval", "eval_episodes", "llm_episodes", "jobs"):
         if getattr(cfg, name) <= 0:
             raise cli.UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
@@ -275,6 +281,15 @@ def frames_to_reach(frames, curve, threshold: float = SUCCESS_THRESHOLD) -> int 
     return next((int(f) for f, v in zip(frames, curve) if v >= threshold), None)
 
 
+def frames_to_reach_ci95(per_seed: list[int | None]) -> list[float] | None:
+    """The 95% bootstrap interval of the mean over seeds of their frames to the threshold; None
+    with one seed or when a seed never reached it (its frames are unknown, not the budget)."""
+    if None in per_seed:
+        return None
+    ci = bootstrap_ci95(per_seed)
+    return None if ci is None else [float(ci[0]), float(ci[1])]
+
+
 def trained_figures(run_dirs: list[pathlib.Path]) -> dict:
     """Final figures, curves and speed of finished training runs (one folder per seed)."""
     runs = [experiments.metrics(d) for d in run_dirs]
@@ -283,9 +298,10 @@ def trained_figures(run_dirs: list[pathlib.Path]) -> dict:
     curves = {"frames": frames,
               "success": seed_statistics([[ln["eval/success_rate"] for ln in r[:n]] for r in runs]),
               "return": seed_statistics([[ln["eval/return_mean"] for ln in r[:n]] for r in runs])}
+    per_seed = [frames_to_reach(frames, c) for c in curves["success"]["per_seed"]]
     return {"frames": min(r[-1]["frames"] for r in runs), "final": [r[-1] for r in runs], "curves": curves,
             "frames_to_0.5": frames_to_reach(frames, curves["success"]["mean"]),
-            "frames_to_0.5_per_seed": [frames_to_reach(frames, c) for c in curves["success"]["per_seed"]],
+            "frames_to_0.5_per_seed": per_seed, "frames_to_0.5_ci95": frames_to_reach_ci95(per_seed),
             "fps_mean": float(np.mean([np.mean([ln["fps"] for ln in r]) for r in runs]))}
 
 
@@ -293,7 +309,8 @@ def evaluation_figures(run_dirs: list[pathlib.Path]) -> dict:
     """The figures of finished evaluation-only runs: no training, so no curves or frames."""
     final = [json.loads((d / experiments.RESULT).read_text()) for d in run_dirs]
     return {"frames": 0, "final": [{f"eval/{k}": v for k, v in f.items()} for f in final], "curves": None,
-            "frames_to_0.5": None, "frames_to_0.5_per_seed": [None] * len(final), "fps_mean": None}
+            "frames_to_0.5": None, "frames_to_0.5_per_seed": [None] * len(final), "frames_to_0.5_ci95": None,
+            "fps_mean": None}
 
 
 def evaluation_episodes(run_dir: pathlib.Path) -> int | None:
@@ -338,8 +355,8 @@ def summarise(cfg: Figure4Config) -> list[dict]:
 
 
 def whole_grid(cfg: Figure4Config) -> Figure4Config:
-    """``cfg`` widened to the grid a summary covers: every method, level and seed of the default
-    grid besides this command's own (a smoke test, --quick: its own only)."""
+    """``cfg`` widened to the grid a summary covers: every level and seed of the default grid and
+    every --summary-methods method besides this command's own (a smoke test, --quick: its own only)."""
     if cfg.quick:
         return cfg
 
@@ -347,7 +364,8 @@ def whole_grid(cfg: Figure4Config) -> Figure4Config:
         return tuple(dict.fromkeys((*given, *default)))
 
     # The default seeds first: an evaluation-only planner runs once, under the first seed.
-    return dataclasses.replace(cfg, levels=union(cfg.levels, LEVELS), methods=union(cfg.methods, METHODS),
+    return dataclasses.replace(cfg, levels=union(cfg.levels, LEVELS),
+                               methods=union(cfg.methods, cfg.summary_methods),
                                seeds=union(SEEDS, cfg.seeds))
 
 
@@ -401,16 +419,18 @@ def _frames(frames: int | None) -> str:
 def _frames_to_half(row: dict) -> str:
     if not row["trained"]:
         return "-"
-    per_seed = row["frames_to_0.5_per_seed"]
+    per_seed, ci = row["frames_to_0.5_per_seed"], row.get("frames_to_0.5_ci95")
     seeds = f" ({' / '.join(map(_frames, per_seed))})" if len(per_seed) > 1 else ""
-    return _frames(row["frames_to_0.5"]) + seeds
+    interval = "" if ci is None else f" [{ci[0]:,.0f}, {ci[1]:,.0f}]"
+    return _frames(row["frames_to_0.5"]) + seeds + interval
 
 
 TABLE_HEADER = ("| level | method | seeds | frames | episodes | success: mean [95% CI] "
                 "| return: mean [95% CI] | frames to 0.5 success | paper return (read off its plot) | fps |")
 TABLE_NOTE = (f"95% CI: percentile bootstrap of the mean over seeds ({BOOTSTRAP_RESAMPLES:,} "
               f"resamples; none with one seed). Frames to {SUCCESS_THRESHOLD} success: the first evaluation "
-              "at which the seed-mean success rate reaches it (per seed in parentheses). Paper return: read "
+              "at which the seed-mean success rate reaches it (per seed in parentheses; in brackets the 95% "
+              "bootstrap interval of the seeds' mean, when every seed reached it). Paper return: read "
               "by eye from the plot of the paper's Fig. 4 (training-time return, one seed), not a number "
               "the paper states.")
 

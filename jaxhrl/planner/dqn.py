@@ -53,7 +53,9 @@ class DQNConfig:
     eps_start: float = 1.0
     eps_end: float = 0.05
     eps_fraction: float = 0.25
-    """Fraction of the frame budget over which epsilon decays linearly."""
+    """Fraction of the frame budget over which epsilon decays linearly. Above 1 the run ends
+    before epsilon reaches eps_end: 2.5 with 100k frames explores as the first 100k frames of a
+    1e6-frame run at the default 0.25."""
     margin_weight: float = 1.0
     """Weight of the large-margin loss on labelled transitions (0: the teacher acts only
     through the bonus, the paper's method)."""

@@ -87,7 +87,7 @@ RANGES: dict[str, Range] = {
     "target_tau": Range(0, 1),
     "eps_start": FRACTION,
     "eps_end": FRACTION,
-    "eps_fraction": FRACTION,
+    "eps_fraction": NON_NEGATIVE,  # above 1: still decaying at the end (a longer run's first frames)
     "retries": NON_NEGATIVE,
     "backoff": NON_NEGATIVE,
     "max_delay": NON_NEGATIVE,

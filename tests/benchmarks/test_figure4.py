@@ -102,6 +102,7 @@ def test_quick_grid_through_a_local_ray_head_then_resumes_locally(ray_head, tmp_
 
 @pytest.mark.parametrize("args,needle", [
     (["--methods", "flat-sac"], "flat-sac"),
+    (["--summary-methods", "dqn", "dqm"], "--summary-methods: unknown dqm"),
     (["--levels", "BabyAI-Nope-v0"], "unknown environment"),
     (["--frames", "0"], "frames"),
 ])
@@ -160,6 +161,9 @@ def test_frames_to_half_success_is_the_first_logged_point_that_reaches_it():
     assert figure4.frames_to_reach(frames, [0.1, 0.49, 0.5, 0.2]) == 200
     assert figure4.frames_to_reach(frames, [0.6, 0.0, 0.0, 0.0]) == 0
     assert figure4.frames_to_reach(frames, [0.1, 0.2, 0.3, 0.4]) is None
+    assert figure4.frames_to_reach_ci95([100, 200, 300]) is not None
+    assert figure4.frames_to_reach_ci95([100, None, 300]) is None  # a seed's frames unknown: no interval
+    assert figure4.frames_to_reach_ci95([100]) is None
 
 
 def test_every_method_is_a_valid_command_line_of_its_program():
@@ -253,6 +257,8 @@ def test_finished_runs_are_archived_and_count_as_finished_without_their_run_fold
     assert 0.6 <= lo <= 0.7 <= hi <= 0.8
     assert row["return"]["per_seed"] == [0.3, 0.4]
     assert (row["frames_to_0.5"], row["frames_to_0.5_per_seed"]) == (512, [512, 256])  # mean 0.35 then 0.7
+    lo, hi = row["frames_to_0.5_ci95"]  # of the per-seed frames' mean, 384
+    assert 256 <= lo < 384 < hi <= 512
     curves = row["curves"]
     assert curves["frames"] == [256, 512] and curves["success"]["per_seed"] == [SUCCESS[1], SUCCESS[2]]
     assert curves["success"]["mean"] == pytest.approx([0.35, 0.7]) and len(curves["success"]["ci95"]) == 2
@@ -294,3 +300,15 @@ def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monke
     table = (archive / "figure4.md").read_text()
     assert "| flat-a2c | 1 | 512 | 4 |" in table
     assert f"{LEVEL}/flat-ppo-s2" in table and f"{LEVEL}/bot-s1" in table  # listed as not finished
+
+
+def test_a_grid_of_some_methods_summarises_only_those(tmp_path, monkeypatch):
+    from jaxhrl.runs import grid as experiments
+
+    monkeypatch.setattr(experiments, "execute", fake_run([]))
+    root, archive = tmp_path / "runs", tmp_path / "archive"
+    figure4_main("--methods", "flat-a2c", "--summary-methods", "flat-a2c", "flat-ppo", "--seeds", "1",
+                 "--run-root", str(root), "--archive", str(archive))
+    missing = (archive / "figure4.md").read_text().split("Not finished yet")[1]
+    assert f"{LEVEL}/flat-ppo-s1" in missing and f"{LEVEL}/flat-a2c-s2" in missing
+    assert "bot-s1" not in missing and "dqn" not in missing  # outside this grid, not "not finished"

@@ -343,3 +343,7 @@ def test_epsilon_schedule():
     assert dqn.epsilon(cfg, 0, 100) == 1.0
     assert dqn.epsilon(cfg, 25, 100) == pytest.approx(0.55)
     assert dqn.epsilon(cfg, 80, 100) == pytest.approx(0.1)
+    # A fraction above 1: a 100-frame run explores as the first 100 frames of a 1,000-frame one.
+    short, long = dqn.DQNConfig(eps_fraction=2.5), dqn.DQNConfig(eps_fraction=0.25)
+    for frames in (0, 30, 99):
+        assert dqn.epsilon(short, frames, 100) == pytest.approx(dqn.epsilon(long, frames, 1000))
