@@ -20,8 +20,8 @@ run once per level, not once per seed.
 
 Runs and the archive: each run is a folder <run-root>/<level>/<method>-s<seed>; a finished run is
 never run again and a killed one resumes, so the command can be repeated. As each run finishes
-its small outputs (metrics.jsonl, config.json and an evaluation-only run's result.json; never
-checkpoints, replay, tensorboard or label caches) are copied, file by file through a temporary
+its small outputs (metrics.jsonl, config.json, cpu.json with its CPU seconds and an
+evaluation-only run's result.json; never checkpoints, replay, tensorboard or label caches) are copied, file by file through a temporary
 name, to <archive>/<level>/<method>-s<seed>/: --archive, default docs/figure4 (none with --quick
 unless given; --archive "" for none). A run finished in the archive counts as finished even when
 its run folder is gone, so the grid can be spread over days on a machine that does not keep
@@ -31,12 +31,18 @@ starts again).
 Statistics, per level and method: the mean over seeds of the final held-out success rate and
 return with a 95% percentile-bootstrap interval of the mean (10,000 resamples from a fixed
 generator seed, so the intervals repeat; none with one seed); the same at every curve point (the
-plots' bands); and the frames at which the seed-mean success curve first reaches 0.5, also per
-seed. A partly done grid is summarised from what is finished (run folder, else archive); the
-runs not finished yet are left out and listed under the table. The summary always covers the
-whole grid (every method, the three test levels and seeds 1 2 3, plus what --levels and --seeds
-add), so a command that runs a part of it (--methods bot) never writes the record of that part
-over the record of the rest; --quick summarises its own grid only.
+plots' bands); the frames at which the seed-mean success curve first reaches 0.5, also per seed
+and with a bootstrap interval of the seeds' mean; and the runs' CPU time, in all. A partly done
+grid is summarised from what is finished (run folder, else archive); the runs not finished yet
+are left out and listed under the table. The summary always covers the whole grid (every
+--summary-methods method, by default all, the three test levels and seeds 1 2 3, plus what
+--levels and --seeds add), so a command that runs a part of it (--methods bot) never writes the
+record of that part over the record of the rest; --quick summarises its own grid only.
+
+Denser evaluations of the first frames, where frames to 0.5 success is decided, are a grid of
+their own: e.g. --methods bot-dqn dqn --summary-methods bot-dqn dqn --frames 100000
+--log-interval 5000 --planner-args="--dqn.eps-fraction 2.5" --run-root runs/figure4-early
+--archive docs/figure4-early (epsilon then decays as in the first 100k frames of a 1e6-frame run).
 
 Writes <run-root>/results.json (one row per level and method, curves included),
 <run-root>/<level>.png and <run-root>/figure4.md, and copies them to the archive; the last line
@@ -329,8 +335,10 @@ def method_row(cfg: Figure4Config, level: str, method: str, found: dict[int, pat
     trained = METHODS[method][2]
     figures = (trained_figures if trained else evaluation_figures)(list(found.values()))
     final = figures.pop("final")
+    cpu = [experiments.cpu_seconds(d) for d in found.values()]
     return {"level": level, "method": method, "trained": trained,
             "seeds": list(found), "missing_seeds": [s for s in run_seeds(cfg, method) if s not in found],
+            "cpu_hours": sum(c for c in cpu if c is not None) / 3600, "cpu_unrecorded_runs": cpu.count(None),
             "episodes": _one_or_all([evaluation_episodes(d) for d in found.values()]),
             "success": seed_statistics([f["eval/success_rate"] for f in final]),
             "return": seed_statistics([f["eval/return_mean"] for f in final]),
@@ -435,6 +443,15 @@ TABLE_NOTE = (f"95% CI: percentile bootstrap of the mean over seeds ({BOOTSTRAP_
               "the paper states.")
 
 
+def cpu_note(rows: list[dict]) -> str:
+    """The grid's total CPU time so far, as its runs recorded it (user + system, all threads)."""
+    runs = sum(len(row["seeds"]) for row in rows)
+    unrecorded = sum(row["cpu_unrecorded_runs"] for row in rows)
+    hours = sum(row["cpu_hours"] for row in rows)
+    note = f"CPU time of the finished runs: {hours:.1f} h over {runs - unrecorded} of them"
+    return note + (f" ({unrecorded} finished before runs recorded it)." if unrecorded else ".")
+
+
 def table(rows: list[dict], missing: list[str] = ()) -> str:
     lines = [TABLE_HEADER, "|---" * (TABLE_HEADER.count("|") - 1) + "|"]
     for row in rows:
@@ -444,7 +461,7 @@ def table(rows: list[dict], missing: list[str] = ()) -> str:
         lines.append(f"| {row['level']} | {row['method']} | {len(row['seeds'])} | {frames} "
                      f"| {episodes} | {_interval(row['success'])} | {_interval(row['return'])} "
                      f"| {_frames_to_half(row)} | {row['paper_return'] or '-'} | {fps} |")
-    lines += ["", TABLE_NOTE]
+    lines += ["", TABLE_NOTE, "", cpu_note(rows)]
     if missing:
         lines += ["", f"Not finished yet ({len(missing)}): {', '.join(missing)}."]
     return "\n".join(lines) + "\n"

@@ -26,9 +26,11 @@ import sys
 import tarfile
 import tempfile
 import threading
+import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RESULT = "result.json"  # an evaluation-only run's figures (the script's last stdout line)
+CPU = "cpu.json"  # the run's CPU and wall seconds, summed over its (resumed) invocations
 # One XLA thread per run when several share the machine (the runs, not XLA, fill the cores).
 SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
 
@@ -78,7 +80,7 @@ def finished_dir(job: Job, archive_dir=None) -> pathlib.Path | None:
 # What is worth keeping of a run folder beyond it: a few kB of figures and the configuration, never
 # checkpoints, replay, tensorboard or label caches. The file that makes a run finished comes last,
 # so an archive interrupted between two copies is not taken for a finished run.
-SMALL_OUTPUTS = ("config.json", "metrics.jsonl", RESULT)
+SMALL_OUTPUTS = ("config.json", CPU, "metrics.jsonl", RESULT)
 
 
 def copy_atomic(src, dest) -> None:
@@ -107,16 +109,41 @@ def execute(job: Job, run_dir=None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     args = [sys.executable, "-m", job.program, *job.args, "--run-dir", str(run_dir)]
     env = {**os.environ, **dict(job.env)}
-    with open(run_dir / "stdout.log", "a") as log:
+    with open(run_dir / "stdout.log", "a") as log, tempfile.TemporaryFile("w+") as stdout:
         log.write(f"$ python {' '.join(args[1:])}\n")
         log.flush()
-        out = subprocess.run(args, stdout=subprocess.PIPE, stderr=log, env=env, text=True)
-        log.write(out.stdout)
-    if out.returncode != 0:
-        raise RuntimeError(f"{job.name}: {job.program} exited {out.returncode} (see {run_dir / 'stdout.log'})")
+        start = time.perf_counter()
+        child = subprocess.Popen(args, stdout=stdout, stderr=log, env=env, text=True)
+        # wait4, not wait: the child's own CPU time, which the pool's other runs do not blur
+        _, status, usage = os.wait4(child.pid, 0)
+        child.returncode = os.waitstatus_to_exitcode(status)
+        add_cpu_time(run_dir, usage.ru_utime + usage.ru_stime, time.perf_counter() - start)
+        stdout.seek(0)
+        output = stdout.read()
+        log.write(output)
+    if child.returncode != 0:
+        raise RuntimeError(f"{job.name}: {job.program} exited {child.returncode} (see {run_dir / 'stdout.log'})")
     if job.frames is None:
-        lines = out.stdout.strip().splitlines()
+        lines = output.strip().splitlines()
         (run_dir / RESULT).write_text((lines[-1] if lines else "{}") + "\n")
+
+
+def add_cpu_time(run_dir, cpu_s: float, wall_s: float) -> None:
+    """Add one invocation's seconds to ``run_dir``'s cpu.json (a resumed run sums its parts; an
+    invocation killed with its pool is not counted, so a resumed run's figure is a lower bound)."""
+    path = pathlib.Path(run_dir) / CPU
+    total = json.loads(path.read_text()) if path.exists() else {"cpu_s": 0.0, "wall_s": 0.0, "invocations": 0}
+    total = {"cpu_s": total["cpu_s"] + cpu_s, "wall_s": total["wall_s"] + wall_s,
+             "invocations": total["invocations"] + 1}
+    tmp = path.with_name(f".{CPU}.tmp")
+    tmp.write_text(json.dumps({k: round(v, 1) if isinstance(v, float) else v for k, v in total.items()}) + "\n")
+    os.replace(tmp, path)
+
+
+def cpu_seconds(run_dir) -> float | None:
+    """The CPU seconds a finished run recorded (None for runs made before it was recorded)."""
+    path = pathlib.Path(run_dir) / CPU
+    return json.loads(path.read_text())["cpu_s"] if path.exists() else None
 
 
 def pack(run_dir) -> bytes | None:

@@ -88,7 +88,9 @@ def test_quick_grid_through_a_local_ray_head_then_resumes_locally(ray_head, tmp_
     for name in ("results.json", "figure4.md", "BabyAI-GoToObjMazeOpen-v0.png"):
         assert (tmp_path / name).exists() and (archive / name).exists(), name
     assert files(archive / "BabyAI-GoToObjMazeOpen-v0") == [
-        "bot-s1/result.json", "flat-a2c-s1/config.json", "flat-a2c-s1/metrics.jsonl"]
+        "bot-s1/cpu.json", "bot-s1/result.json", "flat-a2c-s1/config.json", "flat-a2c-s1/cpu.json",
+        "flat-a2c-s1/metrics.jsonl"]
+    assert level["flat-a2c"]["cpu_hours"] > 0 and level["flat-a2c"]["cpu_unrecorded_runs"] == 0
 
     # A second call (no Ray) finds every run finished and only rebuilds the outputs.
     before = (run / "flat-a2c-s1" / "metrics.jsonl").read_text()
@@ -135,6 +137,21 @@ def test_finished_and_run_folder_archives(tmp_path):
     assert sorted(p.relative_to(run).as_posix() for p in run.rglob("*")) == [
         "checkpoints", "checkpoints/4", "checkpoints/4/state", "metrics.jsonl"]
     assert experiments.pack(tmp_path / "none") is None
+
+
+def test_a_run_records_its_cpu_time_summed_over_invocations(tmp_path):
+    from jaxhrl.runs import grid as experiments
+
+    run = tmp_path / "run"
+    job = experiments.Job(run, "this", (), frames=None)  # `python -m this` ignores --run-dir, prints, exits 0
+    experiments.execute(job)
+    first = json.loads((run / "cpu.json").read_text())
+    assert first["invocations"] == 1 and first["cpu_s"] > 0 and first["wall_s"] > 0
+    assert (run / "result.json").exists() and "Zen" in (run / "stdout.log").read_text()
+    experiments.add_cpu_time(run, 2.0, 3.0)  # a resumed run adds its next part
+    total = json.loads((run / "cpu.json").read_text())
+    assert total["invocations"] == 2 and total["cpu_s"] == pytest.approx(first["cpu_s"] + 2.0, abs=0.1)
+    assert experiments.cpu_seconds(run) == total["cpu_s"] and experiments.cpu_seconds(tmp_path) is None
 
 
 def test_bootstrap_interval_of_the_mean_over_seeds():
@@ -300,6 +317,7 @@ def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monke
     table = (archive / "figure4.md").read_text()
     assert "| flat-a2c | 1 | 512 | 4 |" in table
     assert f"{LEVEL}/flat-ppo-s2" in table and f"{LEVEL}/bot-s1" in table  # listed as not finished
+    assert "CPU time of the finished runs: 0.0 h over 0 of them (1 finished before" in table  # fake runs record none
 
 
 def test_a_grid_of_some_methods_summarises_only_those(tmp_path, monkeypatch):
