@@ -21,12 +21,12 @@ run once per level, not once per seed.
 Runs and the archive: each run is a folder <run-root>/<level>/<method>-s<seed>; a finished run is
 never run again and a killed one resumes, so the command can be repeated. As each run finishes
 its small outputs (metrics.jsonl, config.json, cpu.json with its CPU seconds and an
-evaluation-only run's result.json; never checkpoints, replay, tensorboard or label caches) are copied, file by file through a temporary
-name, to <archive>/<level>/<method>-s<seed>/: --archive, default docs/figure4 (none with --quick
-unless given; --archive "" for none). A run finished in the archive counts as finished even when
-its run folder is gone, so the grid can be spread over days on a machine that does not keep
-runs/: repeat the command each day and commit the archive (a run killed with its run folder lost
-starts again).
+evaluation-only run's result.json; never checkpoints, replay, tensorboard or label caches) are
+copied, file by file through a temporary name, to <archive>/<level>/<method>-s<seed>/:
+--archive, default docs/figure4 (none with --quick unless given; --archive "" for none). A run
+finished in the archive counts as finished even when its run folder is gone, so the grid can be
+spread over days on a machine that does not keep runs/: repeat the command each day and commit
+the archive (a run killed with its run folder lost starts again).
 
 Statistics, per level and method: the mean over seeds of the final held-out success rate and
 return with a 95% percentile-bootstrap interval of the mean (10,000 resamples from a fixed

@@ -122,7 +122,8 @@ def execute(job: Job, run_dir=None) -> None:
         output = stdout.read()
         log.write(output)
     if child.returncode != 0:
-        raise RuntimeError(f"{job.name}: {job.program} exited {child.returncode} (see {run_dir / 'stdout.log'})")
+        raise RuntimeError(f"{job.name}: {job.program} exited {child.returncode} "
+                           f"(see {run_dir / 'stdout.log'})")
     if job.frames is None:
         lines = output.strip().splitlines()
         (run_dir / RESULT).write_text((lines[-1] if lines else "{}") + "\n")
@@ -136,7 +137,8 @@ def add_cpu_time(run_dir, cpu_s: float, wall_s: float) -> None:
     total = {"cpu_s": total["cpu_s"] + cpu_s, "wall_s": total["wall_s"] + wall_s,
              "invocations": total["invocations"] + 1}
     tmp = path.with_name(f".{CPU}.tmp")
-    tmp.write_text(json.dumps({k: round(v, 1) if isinstance(v, float) else v for k, v in total.items()}) + "\n")
+    rounded = {k: round(v, 1) if isinstance(v, float) else v for k, v in total.items()}
+    tmp.write_text(json.dumps(rounded) + "\n")
     os.replace(tmp, path)
 
 

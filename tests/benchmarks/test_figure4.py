@@ -317,7 +317,8 @@ def test_summary_only_summarises_a_partial_grid_and_runs_nothing(tmp_path, monke
     table = (archive / "figure4.md").read_text()
     assert "| flat-a2c | 1 | 512 | 4 |" in table
     assert f"{LEVEL}/flat-ppo-s2" in table and f"{LEVEL}/bot-s1" in table  # listed as not finished
-    assert "CPU time of the finished runs: 0.0 h over 0 of them (1 finished before" in table  # fake runs record none
+    # fake runs record no CPU time
+    assert "CPU time of the finished runs: 0.0 h over 0 of them (1 finished before" in table
 
 
 def test_a_grid_of_some_methods_summarises_only_those(tmp_path, monkeypatch):
