@@ -137,7 +137,8 @@ def add_cpu_time(run_dir, cpu_s: float, wall_s: float) -> None:
     total = {"cpu_s": total["cpu_s"] + cpu_s, "wall_s": total["wall_s"] + wall_s,
              "invocations": total["invocations"] + 1}
     tmp = path.with_name(f".{CPU}.tmp")
-    rounded = {k: round(v, 1) if isinstance(v, float) else v for k, v in total.items()}
+    # to the millisecond: a run of a fraction of a second still shows its time
+    rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in total.items()}
     tmp.write_text(json.dumps(rounded) + "\n")
     os.replace(tmp, path)
 
