@@ -119,10 +119,11 @@ def margin_loss(q, valid, label, has_label, margin: float):
 
 
 def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
-    """Jitted ``update(state, batch, label, has_label, lam, literal) -> (state, metrics)``."""
+    """Jitted ``update(state, batch, label, has_label, lam, literal, margin_scale=1) -> (state, metrics)``;
+    ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing it does not recompile)."""
     matches = jnp.asarray(match_matrix())
 
-    def update(state: DQNState, batch: Batch, label, has_label, lam, literal):
+    def update(state: DQNState, batch: Batch, label, has_label, lam, literal, margin_scale=1.0):
         q_next_target = net.apply(state.target_params, batch.next_grid, batch.tokens, batch.mask)
         if cfg.double_q:
             q_next_online = net.apply(state.params, batch.next_grid, batch.tokens, batch.mask)
@@ -142,7 +143,7 @@ def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
             metrics = {"loss": loss, "q_taken": q_taken.mean(), "bonus": bonus.mean(), "target": target.mean()}
             if cfg.margin_weight > 0:
                 margin = margin_loss(q, batch.valid, label, has_label, cfg.margin)
-                loss = loss + cfg.margin_weight * margin
+                loss = loss + cfg.margin_weight * margin_scale * margin
                 metrics.update(loss=loss, margin_loss=margin)
             return loss, metrics
 

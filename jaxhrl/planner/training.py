@@ -118,10 +118,19 @@ class _Teaching:
         return out
 
 
-def bonus_scale(cfg: PlannerTrainConfig, frames: int) -> float:
+def teacher_scale(cfg: PlannerTrainConfig, frames: int) -> float:
+    """The annealed fraction of the teacher's influence: 1, or 1 -> 0 over --bonus-anneal-frames."""
     if cfg.bonus_anneal_frames <= 0:
-        return cfg.bonus
-    return cfg.bonus * max(0.0, 1.0 - frames / cfg.bonus_anneal_frames)
+        return 1.0
+    return max(0.0, 1.0 - frames / cfg.bonus_anneal_frames)
+
+
+def bonus_scale(cfg: PlannerTrainConfig, frames: int) -> float:
+    return cfg.bonus * teacher_scale(cfg, frames)
+
+
+def margin_scale(cfg: PlannerTrainConfig, frames: int) -> float:
+    return teacher_scale(cfg, frames) if cfg.anneal_margin else 1.0
 
 
 def train(cfg: PlannerTrainConfig) -> dict:
@@ -193,7 +202,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 while credit >= 1.0:
                     credit -= 1.0
                     batch, keys = replay.sample(rng, cfg.dqn.batch_size)
-                    work.append((batch, *teaching.labels(keys), bonus_scale(cfg, frames)))
+                    scales = bonus_scale(cfg, frames), margin_scale(cfg, frames)
+                    work.append((batch, *teaching.labels(keys), *scales))
                     grad_steps += 1
             if frames < next_log and frames < cfg.frames:
                 continue
@@ -202,6 +212,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
                                   skills, cfg.max_option_frames, cfg.gamma, mask_achieved=cfg.mask_achieved)
             last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
+            last["planner/margin_scale"] = margin_scale(cfg, frames)
             last.update(teaching.pop_stats())
             run.commit(state, {"frames": frames, "options": options, "grad_steps": grad_steps,
                                "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state,
@@ -220,8 +231,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
 
 def _apply_updates(update, state, work, literal):
     metrics = []
-    for batch, label, has, lam in work:
-        state, m = update(state, batch, label, has, lam, literal)
+    for batch, label, has, lam, margin in work:
+        state, m = update(state, batch, label, has, lam, literal, margin)
         metrics.append(m)
     return state, metrics
 

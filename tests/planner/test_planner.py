@@ -12,8 +12,10 @@ from jaxhrl.env import envs, grammar
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.nets.planner import PlannerNet, PlannerNetConfig
 from jaxhrl.planner import dqn
+from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.options import OptionRunner, present_choices
 from jaxhrl.planner.replay import NStep, ReplayBuffer
+from jaxhrl.planner.training import bonus_scale, margin_scale
 from jaxhrl.planner.transitions import OptionEnd, PlannerObs
 from jaxhrl.skills.frozen import load_skills
 from jaxhrl.teachers import bot as bot_oracle
@@ -285,6 +287,23 @@ def test_dqn_margin_loss_pulls_the_labelled_choice_to_the_top():
     assert (q.argmax(-1) == label).mean() > 0.9 and float(metrics["margin_loss"]) < 0.05
 
 
+def test_margin_scale_weights_the_margin_loss():
+    rng = np.random.default_rng(6)
+    net, cfg = PlannerNet(TINY_PLANNER), dqn.DQNConfig(lr=0.0, margin_weight=2.0)
+    batch, label, has = _batch(rng), rng.integers(0, 48, 16).astype(np.int32), np.ones(16, bool)
+    update = dqn.make_dqn_update(net, cfg)
+
+    def losses(margin_scale):  # from the same initial state (the update donates its state)
+        state = dqn.init_dqn_state(net, cfg, (6, 6, 6), jax.random.key(7))
+        return update(state, batch, label, has, 0.0, False, margin_scale)[1]
+
+    full, half, off = losses(1.0), losses(0.5), losses(0.0)
+    td = float(full["loss"]) - 2.0 * float(full["margin_loss"])
+    assert float(full["margin_loss"]) > 0.01
+    assert float(half["loss"]) == pytest.approx(td + 1.0 * float(full["margin_loss"]), rel=1e-5)
+    assert float(off["loss"]) == pytest.approx(td, rel=1e-5)
+
+
 def _batch(rng, b=16, size=(6, 6)):
     grid = rng.integers(0, 3, (b, *size, 6)).astype(np.uint8)
     valid = np.ones((b, 48), bool)
@@ -347,3 +366,14 @@ def test_epsilon_schedule():
     short, long = dqn.DQNConfig(eps_fraction=2.5), dqn.DQNConfig(eps_fraction=0.25)
     for frames in (0, 30, 99):
         assert dqn.epsilon(short, frames, 100) == pytest.approx(dqn.epsilon(long, frames, 1000))
+
+
+def test_teacher_schedule_anneals_the_margin_only_when_asked():
+    plain = PlannerTrainConfig(bonus=0.2)
+    assert bonus_scale(plain, 10**6) == 0.2 and margin_scale(plain, 10**6) == 1.0
+    bonus_only = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000)
+    assert bonus_scale(bonus_only, 250) == pytest.approx(0.15) and bonus_scale(bonus_only, 2000) == 0.0
+    assert margin_scale(bonus_only, 2000) == 1.0
+    both = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
+    assert margin_scale(both, 250) == pytest.approx(0.75) and margin_scale(both, 1000) == 0.0
+    assert bonus_scale(both, 250) == pytest.approx(0.15)
