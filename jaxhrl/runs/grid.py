@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import datetime
+import importlib.metadata
 import io
 import json
 import os
@@ -31,6 +33,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RESULT = "result.json"  # an evaluation-only run's figures (the script's last stdout line)
 CPU = "cpu.json"  # the run's CPU and wall seconds, summed over its (resumed) invocations
+PROVENANCE = "provenance.jsonl"  # one line per invocation: the code, XLA flags and libraries it ran with
 # One XLA thread per run when several share the machine (the runs, not XLA, fill the cores).
 SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
 
@@ -80,7 +83,12 @@ def finished_dir(job: Job, archive_dir=None) -> pathlib.Path | None:
 # What is worth keeping of a run folder beyond it: a few kB of figures and the configuration, never
 # checkpoints, replay, tensorboard or label caches. The file that makes a run finished comes last,
 # so an archive interrupted between two copies is not taken for a finished run.
-SMALL_OUTPUTS = ("config.json", CPU, "metrics.jsonl", RESULT)
+SMALL_OUTPUTS = ("config.json", CPU, PROVENANCE, "metrics.jsonl", RESULT)
+REPO = pathlib.Path(__file__).resolve().parents[2]
+# The tracked paths a run's numbers depend on (the skills are tracked files): changes elsewhere
+# (the docs a grid rewrites as it goes) do not make the tree count as modified.
+CODE_PATHS = ("jaxhrl", "skills", "train", "benchmarks", "pyproject.toml")
+LIBRARIES = ("jax", "jaxlib", "flax", "optax", "numpy", "minigrid", "gymnasium")
 
 
 def copy_atomic(src, dest) -> None:
@@ -112,6 +120,7 @@ def execute(job: Job, run_dir=None) -> None:
     with open(run_dir / "stdout.log", "a") as log, tempfile.TemporaryFile("w+") as stdout:
         log.write(f"$ python {' '.join(args[1:])}\n")
         log.flush()
+        add_provenance(run_dir, env)
         start = time.perf_counter()
         child = subprocess.Popen(args, stdout=stdout, stderr=log, env=env, text=True)
         # wait4, not wait: the child's own CPU time, which the pool's other runs do not blur
@@ -141,6 +150,37 @@ def add_cpu_time(run_dir, cpu_s: float, wall_s: float) -> None:
     rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in total.items()}
     tmp.write_text(json.dumps(rounded) + "\n")
     os.replace(tmp, path)
+
+
+def provenance(env: dict) -> dict:
+    """What a run's numbers depend on besides its config.json: the git commit of the code and
+    skills (None outside a git checkout, e.g. code shipped to a Ray cluster), whether they differed
+    from it, the XLA flags (threading can change float results, so a run repeats bit for bit only
+    under the same flags) and the library versions."""
+    def git(*args):
+        try:
+            out = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=60)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    changes = git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS) if commit else None
+    versions = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return {"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "host": socket.gethostname(), "commit": commit, "modified": None if changes is None else bool(changes),
+            "xla_flags": env.get("XLA_FLAGS"), "python": sys.version.split()[0], **versions}
+
+
+def add_provenance(run_dir, env: dict) -> None:
+    """Append this invocation's `provenance` line to ``run_dir``'s provenance.jsonl."""
+    with open(pathlib.Path(run_dir) / PROVENANCE, "a") as f:
+        f.write(json.dumps(provenance(env)) + "\n")
 
 
 def cpu_seconds(run_dir) -> float | None:

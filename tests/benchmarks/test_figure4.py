@@ -2,6 +2,7 @@
 archive that outlives the run folders, and the statistics over seeds."""
 
 import contextlib
+import importlib.metadata
 import json
 import os
 import pathlib
@@ -88,8 +89,8 @@ def test_quick_grid_through_a_local_ray_head_then_resumes_locally(ray_head, tmp_
     for name in ("results.json", "figure4.md", "BabyAI-GoToObjMazeOpen-v0.png"):
         assert (tmp_path / name).exists() and (archive / name).exists(), name
     assert files(archive / "BabyAI-GoToObjMazeOpen-v0") == [
-        "bot-s1/cpu.json", "bot-s1/result.json", "flat-a2c-s1/config.json", "flat-a2c-s1/cpu.json",
-        "flat-a2c-s1/metrics.jsonl"]
+        "bot-s1/cpu.json", "bot-s1/provenance.jsonl", "bot-s1/result.json", "flat-a2c-s1/config.json",
+        "flat-a2c-s1/cpu.json", "flat-a2c-s1/metrics.jsonl", "flat-a2c-s1/provenance.jsonl"]
     assert level["flat-a2c"]["cpu_hours"] > 0 and level["flat-a2c"]["cpu_unrecorded_runs"] == 0
 
     # A second call (no Ray) finds every run finished and only rebuilds the outputs.
@@ -148,6 +149,10 @@ def test_a_run_records_its_cpu_time_summed_over_invocations(tmp_path):
     first = json.loads((run / "cpu.json").read_text())
     assert first["invocations"] == 1 and first["cpu_s"] > 0 and first["wall_s"] > 0
     assert (run / "result.json").exists() and "Zen" in (run / "stdout.log").read_text()
+    line = json.loads((run / "provenance.jsonl").read_text())
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=experiments.REPO, capture_output=True, text=True)
+    assert line["commit"] == (head.stdout.strip() if head.returncode == 0 else None)
+    assert line["xla_flags"] == os.environ.get("XLA_FLAGS") and line["jax"] == importlib.metadata.version("jax")
     experiments.add_cpu_time(run, 2.0, 3.0)  # a resumed run adds its next part
     total = json.loads((run / "cpu.json").read_text())
     assert total["invocations"] == 2 and total["cpu_s"] == pytest.approx(first["cpu_s"] + 2.0, abs=0.1)
