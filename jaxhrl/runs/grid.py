@@ -21,6 +21,7 @@ import io
 import json
 import os
 import pathlib
+import platform
 import shutil
 import socket
 import subprocess
@@ -154,9 +155,9 @@ def add_cpu_time(run_dir, cpu_s: float, wall_s: float) -> None:
 
 def provenance(env: dict) -> dict:
     """What a run's numbers depend on besides its config.json: the git commit of the code and
-    skills (None outside a git checkout, e.g. code shipped to a Ray cluster), whether they differed
-    from it, the XLA flags (threading can change float results, so a run repeats bit for bit only
-    under the same flags) and the library versions."""
+    skills (None outside a git checkout, e.g. code shipped to a Ray cluster) and whether they
+    differed from it, the XLA flags, the library versions and the CPU model (XLA compiles for the
+    host's instruction set, so float results, and with them a run, may differ between machines)."""
     def git(*args):
         try:
             out = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=60)
@@ -173,8 +174,19 @@ def provenance(env: dict) -> dict:
         except importlib.metadata.PackageNotFoundError:
             versions[name] = None
     return {"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "host": socket.gethostname(), "commit": commit, "modified": None if changes is None else bool(changes),
+            "host": socket.gethostname(), "cpu": cpu_model(), "commit": commit, "modified": None if changes is None else bool(changes),
             "xla_flags": env.get("XLA_FLAGS"), "python": sys.version.split()[0], **versions}
+
+
+def cpu_model() -> str:
+    """The CPU's model name and its vector extensions (what XLA's code generation depends on)."""
+    try:
+        info = pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor() or platform.machine()
+    field = lambda key: next((ln.split(":", 1)[1].strip() for ln in info if ln.startswith(key)), "")  # noqa: E731
+    vector = sorted(f for f in field("flags").split() if f.startswith(("avx", "fma", "amx")))
+    return " ".join([field("model name") or platform.machine(), *vector])
 
 
 def add_provenance(run_dir, env: dict) -> None:
