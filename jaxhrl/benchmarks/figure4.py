@@ -20,8 +20,9 @@ run once per level, not once per seed.
 
 Runs and the archive: each run is a folder <run-root>/<level>/<method>-s<seed>; a finished run is
 never run again and a killed one resumes, so the command can be repeated. As each run finishes
-its small outputs (metrics.jsonl, config.json, cpu.json with its CPU seconds and an
-evaluation-only run's result.json; never checkpoints, replay, tensorboard or label caches) are
+its small outputs (metrics.jsonl, config.json, cpu.json with its CPU seconds, provenance.jsonl
+with each invocation's commit, XLA flags, library versions and CPU, and an evaluation-only run's
+result.json; never checkpoints, replay, tensorboard or label caches) are
 copied, file by file through a temporary name, to <archive>/<level>/<method>-s<seed>/:
 --archive, default docs/figure4 (none with --quick unless given; --archive "" for none). A run
 finished in the archive counts as finished even when its run folder is gone, so the grid can be
