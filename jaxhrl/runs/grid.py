@@ -85,7 +85,6 @@ def finished_dir(job: Job, archive_dir=None) -> pathlib.Path | None:
 # checkpoints, replay, tensorboard or label caches. The file that makes a run finished comes last,
 # so an archive interrupted between two copies is not taken for a finished run.
 SMALL_OUTPUTS = ("config.json", CPU, PROVENANCE, "metrics.jsonl", RESULT)
-REPO = pathlib.Path(__file__).resolve().parents[2]
 # The tracked paths a run's numbers depend on (the skills are tracked files): changes elsewhere
 # (the docs a grid rewrites as it goes) do not make the tree count as modified.
 CODE_PATHS = ("jaxhrl", "skills", "train", "benchmarks", "pyproject.toml")
@@ -160,7 +159,7 @@ def provenance(env: dict) -> dict:
     host's instruction set, so float results, and with them a run, may differ between machines)."""
     def git(*args):
         try:
-            out = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=60)
+            out = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
         except (OSError, subprocess.SubprocessError):
             return None
         return out.stdout.strip() if out.returncode == 0 else None
@@ -174,8 +173,9 @@ def provenance(env: dict) -> dict:
         except importlib.metadata.PackageNotFoundError:
             versions[name] = None
     return {"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "host": socket.gethostname(), "cpu": cpu_model(), "commit": commit, "modified": None if changes is None else bool(changes),
-            "xla_flags": env.get("XLA_FLAGS"), "python": sys.version.split()[0], **versions}
+            "host": socket.gethostname(), "cpu": cpu_model(), "commit": commit,
+            "modified": None if changes is None else bool(changes), "xla_flags": env.get("XLA_FLAGS"),
+            "python": sys.version.split()[0], **versions}
 
 
 def cpu_model() -> str:
@@ -184,9 +184,10 @@ def cpu_model() -> str:
         info = pathlib.Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
         return platform.processor() or platform.machine()
-    field = lambda key: next((ln.split(":", 1)[1].strip() for ln in info if ln.startswith(key)), "")  # noqa: E731
-    vector = sorted(f for f in field("flags").split() if f.startswith(("avx", "fma", "amx")))
-    return " ".join([field("model name") or platform.machine(), *vector])
+    fields = dict(line.split(":", 1) for line in info if ":" in line)  # per CPU, all alike: the last wins
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    vector = sorted(f for f in fields.get("flags", "").split() if f.startswith(("avx", "fma", "amx")))
+    return " ".join([fields.get("model name") or platform.machine(), *vector])
 
 
 def add_provenance(run_dir, env: dict) -> None:

@@ -150,9 +150,10 @@ def test_a_run_records_its_cpu_time_summed_over_invocations(tmp_path):
     assert first["invocations"] == 1 and first["cpu_s"] > 0 and first["wall_s"] > 0
     assert (run / "result.json").exists() and "Zen" in (run / "stdout.log").read_text()
     line = json.loads((run / "provenance.jsonl").read_text())
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=experiments.REPO, capture_output=True, text=True)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=experiments.ROOT, capture_output=True, text=True)
     assert line["commit"] == (head.stdout.strip() if head.returncode == 0 else None)
-    assert line["xla_flags"] == os.environ.get("XLA_FLAGS") and line["jax"] == importlib.metadata.version("jax")
+    assert line["xla_flags"] == os.environ.get("XLA_FLAGS")
+    assert line["jax"] == importlib.metadata.version("jax")
     assert line["cpu"] and line["modified"] in (True, False, None)
     experiments.add_cpu_time(run, 2.0, 3.0)  # a resumed run adds its next part
     total = json.loads((run / "cpu.json").read_text())
