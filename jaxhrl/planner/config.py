@@ -49,8 +49,9 @@ class PlannerTrainConfig:
     """If > 0, lambda decays linearly to 0 over this many frames."""
     anneal_margin: bool = False
     """With --bonus-anneal-frames, the margin loss's weight decays with lambda, so the teacher's
-    whole influence ends there and the DQN finishes on the environment's reward alone (otherwise
-    the margin loss keeps the labelled states' Q-values on the labels to the end of the run)."""
+    whole influence ends there and the DQN finishes on the environment's reward alone, with no
+    more queries sent (otherwise the margin loss keeps the labelled states' Q-values on the labels
+    to the end of the run)."""
     literal_bonus: bool = False
     """The paper's variant: compare the label with the DQN's current greedy choice for the sampled
     state instead of the transition's taken choice."""

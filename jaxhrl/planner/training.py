@@ -59,12 +59,13 @@ class _Teaching:
         self.waiting: dict[int, tuple[int, int, float]] = {}  # env -> (key, env frame, time) of its open query
         self.wait_s, self.waits = 0.0, 0
 
-    def offer(self, runner: OptionRunner, idx, env_frames: np.ndarray) -> None:
+    def offer(self, runner: OptionRunner, idx, env_frames: np.ndarray, querying: bool = True) -> None:
+        """``querying`` False: states are still keyed (for the label fraction) but none is sent."""
         if self.teacher is None:
             return
         t = time.perf_counter()
         for i in idx:
-            query = env_frames[i] - self.last_query[i] >= self.cfg.query_interval
+            query = querying and env_frames[i] - self.last_query[i] >= self.cfg.query_interval
             self.keys[i] = key = self.teacher.observe(runner.vec.envs[i], query)
             self.decisions.append(key)
             if query:
@@ -133,6 +134,12 @@ def margin_scale(cfg: PlannerTrainConfig, frames: int) -> float:
     return teacher_scale(cfg, frames) if cfg.anneal_margin else 1.0
 
 
+def teacher_heard(cfg: PlannerTrainConfig, frames: int) -> bool:
+    """Whether labels still change the updates. Once the bonus and the margin loss are both
+    annealed to 0 no new query is sent: an embedded LLM would otherwise hold a core to the end."""
+    return bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
+
+
 def train(cfg: PlannerTrainConfig) -> dict:
     """Train until ``cfg.frames``; returns the last metrics line."""
     run_dir = pathlib.Path(cfg.run_dir)
@@ -176,7 +183,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
             idx = runner.pending()
             if len(idx):
                 runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent))
-                teaching.offer(runner, idx, env_frames)
+                teaching.offer(runner, idx, env_frames, teacher_heard(cfg, frames))
             teaching.bound_lag(env_frames)
             future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus) if work else None
             ends = runner.step()

@@ -15,7 +15,7 @@ from jaxhrl.planner import dqn
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.options import OptionRunner, present_choices
 from jaxhrl.planner.replay import NStep, ReplayBuffer
-from jaxhrl.planner.training import bonus_scale, margin_scale
+from jaxhrl.planner.training import bonus_scale, margin_scale, teacher_heard
 from jaxhrl.planner.transitions import OptionEnd, PlannerObs
 from jaxhrl.skills.frozen import load_skills
 from jaxhrl.teachers import bot as bot_oracle
@@ -377,3 +377,12 @@ def test_teacher_schedule_anneals_the_margin_only_when_asked():
     both = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
     assert margin_scale(both, 250) == pytest.approx(0.75) and margin_scale(both, 1000) == 0.0
     assert bonus_scale(both, 250) == pytest.approx(0.15)
+
+
+def test_teacher_is_heard_until_bonus_and_margin_are_both_annealed():
+    both = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
+    assert teacher_heard(both, 999) and not teacher_heard(both, 1000)
+    bonus_only = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000)  # the margin loss still uses labels
+    assert teacher_heard(bonus_only, 10**6)
+    no_margin = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, dqn=dqn.DQNConfig(margin_weight=0.0))
+    assert teacher_heard(no_margin, 999) and not teacher_heard(no_margin, 1000)

@@ -71,3 +71,16 @@ def test_default_mode_never_waits(tmp_path):
     assert teaching.pop_stats()["teacher/decision_label_fraction"] == 0.0
     backend.gate.set()
     teacher.close()
+
+
+def test_no_query_is_sent_once_the_teacher_is_not_heard(tmp_path):
+    backend = GatedBackend()
+    teacher = LLMTeacher(backend, str(tmp_path / "l.sqlite"), LLMConfig(state="rooms"))
+    teaching = _Teaching(teacher, PlannerTrainConfig(num_envs=2, query_interval=1))
+    runner = runner_of(2)
+    teaching.offer(runner, [0, 1], np.array([0, 0]), querying=False)
+    assert teacher.stats()["teacher/queued"] == 0 and teaching.pop_stats()["teacher/decisions"] == 2
+    teaching.offer(runner, [0], np.array([1]))
+    assert teacher.stats()["teacher/queued"] == 1
+    backend.gate.set()
+    teacher.close()
