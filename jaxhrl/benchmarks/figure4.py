@@ -372,8 +372,9 @@ def whole_grid(cfg: Figure4Config) -> Figure4Config:
     def union(given, default):
         return tuple(dict.fromkeys((*given, *default)))
 
-    # The default seeds first: an evaluation-only planner runs once, under the first seed.
-    return dataclasses.replace(cfg, levels=union(cfg.levels, LEVELS),
+    # The default seeds first: an evaluation-only planner runs once, under the first seed. The
+    # default levels first too, so that a summary lists them in one order whatever ran last.
+    return dataclasses.replace(cfg, levels=union(LEVELS, cfg.levels),
                                methods=union(cfg.methods, cfg.summary_methods),
                                seeds=union(SEEDS, cfg.seeds))
 
