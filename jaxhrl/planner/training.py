@@ -58,11 +58,18 @@ class _Teaching:
         self.bounded = cfg.label_lag_frames >= 0 or cfg.label_lag_s >= 0
         self.waiting: dict[int, tuple[int, int, float]] = {}  # env -> (key, env frame, time) of its open query
         self.wait_s, self.waits = 0.0, 0
+        self.silenced = False  # queries stopped for good (the teacher annealed away)
 
     def offer(self, runner: OptionRunner, idx, env_frames: np.ndarray, querying: bool = True) -> None:
-        """``querying`` False: states are still keyed (for the label fraction) but none is sent."""
+        """``querying`` False: states are still keyed (for the label fraction) but none is sent,
+        and the queries still queued are dropped."""
         if self.teacher is None:
             return
+        if not querying and not self.silenced:
+            self.silenced = True
+            cancel = getattr(self.teacher, "cancel_queued", None)  # the bot answers at once: nothing queued
+            if cancel is not None:
+                cancel()
         t = time.perf_counter()
         for i in idx:
             query = querying and env_frames[i] - self.last_query[i] >= self.cfg.query_interval

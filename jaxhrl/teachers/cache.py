@@ -174,7 +174,7 @@ class _Job:
 
 
 _COUNTERS = ("hits", "misses", "queued", "dropped", "dropped_breaker", "requests", "errors", "timeouts",
-             "rate_limited", "invalid", "absent", "stuck", "labels", "failed")
+             "rate_limited", "invalid", "absent", "stuck", "labels", "failed", "cancelled")
 
 
 class LLMTeacher:
@@ -300,6 +300,22 @@ class LLMTeacher:
                     return False
                 self._idle.wait(left)
         return True
+
+    def cancel_queued(self) -> int:
+        """Drop the queries not yet sent (a request in flight still finishes); returns how many.
+        The training loop calls it once labels no longer change its updates."""
+        with self._idle:
+            cancelled = 0
+            while True:
+                try:
+                    job = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                self._pending.discard(job.key)
+                cancelled += 1
+            self._count["cancelled"] += cancelled
+            self._idle.notify_all()
+        return cancelled
 
     def close(self) -> None:
         self._stop.set()  # workers abandon a request in flight (its daemon thread dies with the process)

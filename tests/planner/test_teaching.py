@@ -73,14 +73,17 @@ def test_default_mode_never_waits(tmp_path):
     teacher.close()
 
 
-def test_no_query_is_sent_once_the_teacher_is_not_heard(tmp_path):
+def test_once_the_teacher_is_not_heard_no_query_is_sent_and_the_queued_ones_are_dropped(tmp_path):
     backend = GatedBackend()
-    teacher = LLMTeacher(backend, str(tmp_path / "l.sqlite"), LLMConfig(state="rooms"))
-    teaching = _Teaching(teacher, PlannerTrainConfig(num_envs=2, query_interval=1))
-    runner = runner_of(2)
-    teaching.offer(runner, [0, 1], np.array([0, 0]), querying=False)
-    assert teacher.stats()["teacher/queued"] == 0 and teaching.pop_stats()["teacher/decisions"] == 2
-    teaching.offer(runner, [0], np.array([1]))
-    assert teacher.stats()["teacher/queued"] == 1
-    backend.gate.set()
+    teacher = LLMTeacher(backend, str(tmp_path / "l.sqlite"), LLMConfig(state="rooms", workers=1))
+    teaching = _Teaching(teacher, PlannerTrainConfig(num_envs=3, query_interval=1))
+    runner = runner_of(3)
+    teaching.offer(runner, [0, 1], np.array([0, 0]))
+    time.sleep(0.3)  # the one worker takes the first query and waits at the gate with it
+    teaching.offer(runner, [0, 1, 2], np.array([1, 1, 1]), querying=False)
+    stats = teacher.stats()
+    assert (stats["teacher/queued"], stats["teacher/cancelled"], stats["teacher/pending"]) == (2, 1, 1)
+    assert teaching.pop_stats()["teacher/decisions"] == 5
+    backend.gate.set()  # the request in flight still finishes and is kept
+    assert teacher.drain(5) and teacher.stats()["teacher/labels"] == 1
     teacher.close()
