@@ -79,7 +79,9 @@ def test_once_the_teacher_is_not_heard_no_query_is_sent_and_the_queued_ones_are_
     teaching = _Teaching(teacher, PlannerTrainConfig(num_envs=3, query_interval=1))
     runner = runner_of(3)
     teaching.offer(runner, [0, 1], np.array([0, 0]))
-    time.sleep(0.3)  # the one worker takes the first query and waits at the gate with it
+    deadline = time.monotonic() + 10
+    while teacher.stats()["teacher/requests"] < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)  # until the one worker has taken the first query (it waits at the gate with it)
     teaching.offer(runner, [0, 1, 2], np.array([1, 1, 1]), querying=False)
     stats = teacher.stats()
     assert (stats["teacher/queued"], stats["teacher/cancelled"], stats["teacher/pending"]) == (2, 1, 1)
