@@ -36,8 +36,8 @@ plots' bands); the frames at which the seed-mean success curve first reaches 0.5
 and with a bootstrap interval of the seeds' mean; and the runs' CPU time, in all. A partly done
 grid is summarised from what is finished (run folder, else archive); the runs not finished yet
 are left out and listed under the table. The summary always covers the whole grid (every
---summary-methods method, by default all, the three test levels and seeds 1 2 3, plus what
---levels and --seeds add), so a command that runs a part of it (--methods bot) never writes the
+--summary-methods method, by default all, every --summary-levels level, by default the three test
+levels, and seeds 1 2 3, plus what --methods, --levels and --seeds add), so a command that runs a part of it (--methods bot) never writes the
 record of that part over the record of the rest; --quick summarises its own grid only.
 
 Denser evaluations of the first frames, where frames to 0.5 success is decided, are a grid of
@@ -110,6 +110,9 @@ class Figure4Config:
     finished yet), so that a command running part of the grid never writes its record over the
     rest's. A grid of some methods only (e.g. denser evaluations of the first frames, in its own
     --run-root and --archive) names just those."""
+    summary_levels: tuple[str, ...] = LEVELS
+    """Levels every summary covers besides --levels, as --summary-methods does for methods. A grid
+    on one level (in its own --run-root and --archive) names just that one."""
     seeds: tuple[int, ...] = SEEDS
     """Seeds of the trained methods."""
     frames: int = 1_000_000
@@ -167,7 +170,7 @@ class Figure4Config:
 
 
 def validate(cfg: Figure4Config) -> None:
-    for level in cfg.levels:
+    for level in (*cfg.levels, *cfg.summary_levels):
         try:
             envs.check_env_id(level)
         except ValueError as err:
@@ -364,8 +367,9 @@ def summarise(cfg: Figure4Config) -> list[dict]:
 
 
 def whole_grid(cfg: Figure4Config) -> Figure4Config:
-    """``cfg`` widened to the grid a summary covers: every level and seed of the default grid and
-    every --summary-methods method besides this command's own (a smoke test, --quick: its own only)."""
+    """``cfg`` widened to the grid a summary covers: every seed of the default grid and every
+    --summary-levels level and --summary-methods method besides this command's own (a smoke test,
+    --quick: its own only)."""
     if cfg.quick:
         return cfg
 
@@ -373,8 +377,8 @@ def whole_grid(cfg: Figure4Config) -> Figure4Config:
         return tuple(dict.fromkeys((*given, *default)))
 
     # The default seeds first: an evaluation-only planner runs once, under the first seed. The
-    # default levels first too, so that a summary lists them in one order whatever ran last.
-    return dataclasses.replace(cfg, levels=union(LEVELS, cfg.levels),
+    # summary's levels first too, so that a summary lists them in one order whatever ran last.
+    return dataclasses.replace(cfg, levels=union(cfg.summary_levels, cfg.levels),
                                methods=union(cfg.methods, cfg.summary_methods),
                                seeds=union(SEEDS, cfg.seeds))
 

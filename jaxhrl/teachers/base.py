@@ -12,6 +12,13 @@ The training loop calls, in the host (main) thread:
 * ``teacher.ask(env, timeout)``: a blocking label for this state, or None (the pure-teacher
   planner and the human planner use this; training never does).
 * ``teacher.stats()``: counters for the logs (floats), ``teacher.close()``.
+
+Two optional extras, which only a teacher with a queue of pending queries (the LLM cache) has, so
+the loop looks them up with ``getattr`` and skips them when absent (the bot answers at once):
+
+* ``teacher.wait(key, timeout)``: block until ``key`` is no longer pending (bounded-lag mode).
+* ``teacher.cancel_queued()``: drop the queries not yet sent, once labels no longer change the
+  updates (the annealed bonus and margin have reached 0); returns how many.
 """
 
 from __future__ import annotations
