@@ -37,8 +37,9 @@ and with a bootstrap interval of the seeds' mean; and the runs' CPU time, in all
 grid is summarised from what is finished (run folder, else archive); the runs not finished yet
 are left out and listed under the table. The summary always covers the whole grid (every
 --summary-methods method, by default all, every --summary-levels level, by default the three test
-levels, and seeds 1 2 3, plus what --methods, --levels and --seeds add), so a command that runs a part of it (--methods bot) never writes the
-record of that part over the record of the rest; --quick summarises its own grid only.
+levels, and seeds 1 2 3, plus what --methods, --levels and --seeds add), so a command that runs a
+part of it (--methods bot) never writes the record of that part over the record of the rest;
+--quick summarises its own grid only.
 
 Denser evaluations of the first frames, where frames to 0.5 success is decided, are a grid of
 their own: e.g. --methods bot-dqn dqn --summary-methods bot-dqn dqn --frames 100000
@@ -170,11 +171,12 @@ class Figure4Config:
 
 
 def validate(cfg: Figure4Config) -> None:
-    for level in (*cfg.levels, *cfg.summary_levels):
-        try:
-            envs.check_env_id(level)
-        except ValueError as err:
-            raise cli.UsageError(str(err)) from None
+    for flag, levels in (("--levels", cfg.levels), ("--summary-levels", cfg.summary_levels)):
+        for level in levels:
+            try:
+                envs.check_env_id(level)
+            except ValueError as err:
+                raise cli.UsageError(f"{flag}: {err}") from None
     for flag, methods in (("--methods", cfg.methods), ("--summary-methods", cfg.summary_methods)):
         unknown = [m for m in methods if m not in METHODS]
         if unknown:

@@ -107,7 +107,7 @@ def test_quick_grid_through_a_local_ray_head_then_resumes_locally(ray_head, tmp_
     (["--methods", "flat-sac"], "flat-sac"),
     (["--summary-methods", "dqn", "dqm"], "--summary-methods: unknown dqm"),
     (["--levels", "BabyAI-Nope-v0"], "unknown environment"),
-    (["--summary-levels", "BabyAI-Nope-v0"], "unknown environment"),
+    (["--summary-levels", "BabyAI-Nope-v0"], "--summary-levels: unknown environment"),
     (["--frames", "0"], "frames"),
 ])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle):
@@ -216,8 +216,9 @@ def test_a_summary_lists_the_levels_in_one_order_whatever_the_command_ran():
     whole = figure4.whole_grid(cfg)
     assert whole.levels == (*figure4.LEVELS, "BabyAI-GoToObj-v0") and whole.seeds == (*figure4.SEEDS, 4)
     # a grid on one level of its own: its summary does not list the test levels as not finished
-    one = figure4.Figure4Config(levels=("BabyAI-GoToObj-v0",), summary_levels=("BabyAI-GoToObj-v0",)).resolved()
-    assert figure4.whole_grid(one).levels == ("BabyAI-GoToObj-v0",)
+    alone = ("BabyAI-GoToObj-v0",)
+    one_level = figure4.Figure4Config(levels=alone, summary_levels=alone).resolved()
+    assert figure4.whole_grid(one_level).levels == alone
 
 
 def test_the_archive_is_on_by_default_off_with_quick_and_can_be_turned_off():
