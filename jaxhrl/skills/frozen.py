@@ -1,9 +1,12 @@
 """The four frozen skills as one batched policy: every env runs the skill of its current option.
 
-The skills share one architecture, so their parameters are stacked on a leading axis and one
-jitted call runs all four on the whole batch and keeps, per env, the output of its own skill.
-That costs 4x the (small) skill FLOPs, but no per-env parameter gathers and one dispatch per host
-step. The parameters are plain arrays passed in, never given to an optimiser: skills stay frozen.
+Each host step groups the envs by the skill of their choice and runs each skill present on its
+own envs only, one jitted call per skill (its batch padded to a power of two, so each network
+compiles for a handful of batch sizes); one more jitted call samples every env's action from the
+gathered logits. Running all four skills on the whole batch and keeping each env's own output
+costs four times the FLOPs of the skills' forward passes, which are most of a planner run's time
+(the whole-grid skills relax a route map 64 times per frame). The parameters are plain arrays
+passed in, never given to an optimiser: skills stay frozen.
 """
 
 from __future__ import annotations
@@ -31,8 +34,7 @@ def _goal_table():
 
 @dataclasses.dataclass(frozen=True)
 class SkillSet:
-    params: dict | tuple  # one architecture: stacked, a leading axis of 4 on every leaf (grammar.SKILLS
-    # order); skills of different architectures: a tuple of their 4 parameter trees
+    params: tuple  # the four skills' parameter trees, in grammar.SKILLS order
     net: NetworkConfig  # the first skill's (every skill has its memory size: they share one carry)
     view: int
     obs: str  # "view" (the egocentric partial view), "full" or "grid" (the whole grid), as the skills trained
@@ -43,47 +45,54 @@ class SkillSet:
         return ResetLSTM.initial_carry(n, self.net.memory)
 
 
-def make_skill_act(network: ActorCritic):
-    """Jitted ``act(stacked_params, carry, image [N,V,V,3], choice [N], reset [N], key, greedy)``."""
+def padded_size(n: int) -> int:
+    """The batch a group of ``n`` envs runs in: the next power of two."""
+    return 1 << (n - 1).bit_length()
+
+
+def make_skill_act(networks):
+    """``act(params, carry, image [N,V,V,3], choice [N], reset [N], key, greedy)`` for the skills'
+    ``networks`` and parameter trees ``params`` (both in grammar.SKILLS order; networks may
+    differ, memory sizes may not): a host function of a few jitted calls."""
     goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
-    skill_of_choice = jnp.asarray(SKILL_OF_CHOICE)
+
+    def forward(network):
+        def run(params, carry, image, choice, reset):
+            carry, logits, _ = network.apply(params, carry, image[None], goal_tokens, goal_mask,
+                                             choice[None].astype(jnp.int32), reset[None])
+            return carry, logits[0]
+
+        return jax.jit(run)
+
+    compiled = {}  # one jitted forward per architecture: skills that share one share its compilations
+    for network in networks:
+        compiled.setdefault(network.cfg, forward(network))
+    runs = [compiled[network.cfg] for network in networks]
+
+    @jax.jit
+    def sample(logits, key, greedy):
+        key, sample_key = jax.random.split(key)
+        action = jnp.where(greedy, jnp.argmax(logits, -1), jax.random.categorical(sample_key, logits))
+        return action.astype(jnp.int32), key
 
     def act(params, carry, image, choice, reset, key, greedy):
-        goal_index = choice[None].astype(jnp.int32)  # [1, N] rows of the 48-goal table
+        choice, reset, image = np.asarray(choice), np.asarray(reset), np.asarray(image)
+        skill = SKILL_OF_CHOICE[choice]
+        carry = jax.tree.map(np.array, carry)  # host copies, written row by row below
+        logits = np.zeros((len(choice), 7), np.float32)
+        for s in np.unique(skill):
+            rows = np.flatnonzero(skill == s)
+            # Padding repeats the group's first env; its extra outputs are dropped.
+            padded = np.concatenate([rows, np.full(padded_size(len(rows)) - len(rows), rows[0])])
+            group_carry = jax.tree.map(lambda c: c[padded], carry)
+            new_carry, group_logits = runs[s](params[s], group_carry, image[padded], choice[padded], reset[padded])
+            logits[rows] = np.asarray(group_logits)[: len(rows)]
+            for leaf, new in zip(jax.tree.leaves(carry), jax.tree.leaves(new_carry)):
+                leaf[rows] = np.asarray(new)[: len(rows)]
+        action, key = sample(logits, key, greedy)
+        return action, carry, key
 
-        def one_skill(p):
-            return network.apply(p, carry, image[None], goal_tokens, goal_mask, goal_index, reset[None])
-
-        carries, logits, _ = jax.vmap(one_skill)(params)  # [4, N, M], [4, 1, N, 7]
-        return _own_skill(carries, logits, skill_of_choice[choice], key, greedy)
-
-    return jax.jit(act)
-
-
-def _own_skill(carries, logits, skill, key, greedy):
-    """Per env, the carry and (sampled or greedy) action of its own skill out of all four's."""
-    rows = jnp.arange(skill.shape[0])
-    carry = jax.tree.map(lambda c: c[skill, rows], carries)
-    logits = logits[skill, 0, rows]
-    key, sample_key = jax.random.split(key)
-    action = jnp.where(greedy, jnp.argmax(logits, -1), jax.random.categorical(sample_key, logits))
-    return action.astype(jnp.int32), carry, key
-
-
-def make_mixed_skill_act(networks):
-    """`make_skill_act` for skills of different architectures (``networks`` in grammar.SKILLS
-    order, all with one memory size): each network runs on the whole batch, as the vmap does."""
-    goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
-    skill_of_choice = jnp.asarray(SKILL_OF_CHOICE)
-
-    def act(params, carry, image, choice, reset, key, greedy):
-        goal_index = choice[None].astype(jnp.int32)
-        outs = [net.apply(p, carry, image[None], goal_tokens, goal_mask, goal_index, reset[None])
-                for net, p in zip(networks, params)]
-        carries = jax.tree.map(lambda *c: jnp.stack(c), *[o[0] for o in outs])
-        return _own_skill(carries, jnp.stack([o[1] for o in outs]), skill_of_choice[choice], key, greedy)
-
-    return jax.jit(act)
+    return act
 
 
 SET_FILE = "skills.json"  # a skill set's own settings, beside its four run folders
@@ -132,11 +141,7 @@ def load_skills(skills_dir=DEFAULT_SKILLS_DIR, temperature: float | None = None)
         checkpointer = Checkpointer(skills_dir / skill / "checkpoints")
         params.append(with_temperature(checkpointer.restore_params(), temperature))
         checkpointer.close()
+    params = tuple(jax.device_put(jax.tree.map(np.asarray, p)) for p in params)
     nets = [network_config(cfg) for cfg in configs]
-    view, obs = configs[0].view, configs[0].obs
-    if len(set(nets)) > 1:
-        params = tuple(jax.device_put(jax.tree.map(np.asarray, p)) for p in params)
-        return SkillSet(params, nets[0], view, obs, make_mixed_skill_act([ActorCritic(n) for n in nets]), temperature)
-    # numpy, then one transfer: an eager jnp.stack per leaf compiles a kernel per leaf shape.
-    stacked = jax.device_put(jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *params))
-    return SkillSet(stacked, nets[0], view, obs, make_skill_act(ActorCritic(nets[0])), temperature)
+    networks = [ActorCritic(n) for n in nets]
+    return SkillSet(params, nets[0], configs[0].view, configs[0].obs, make_skill_act(networks), temperature)
