@@ -24,6 +24,7 @@ import sys
 from jaxhrl.env import envs, grammar
 from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
 from jaxhrl.runs import cli
+from jaxhrl.teachers.base import BOT_LABEL_FILE
 from jaxhrl.teachers.cache import DB_NAME, ForeignLabels
 
 LABEL_FILE = DB_NAME  # the LLM teacher's label cache in the run folder
@@ -150,7 +151,8 @@ def main(args=None) -> dict:
 
             line = cli.run_trainer(train, cfg)
     except sqlite3.DatabaseError as err:  # a damaged cache is rebuilt at start-up; this is later damage
-        cli.fail(f"{cfg.run_dir / LABEL_FILE} is damaged ({err}); move it aside to start a new label cache")
+        label_file = BOT_LABEL_FILE if getattr(cfg, "teacher", None) == "bot" else LABEL_FILE
+        cli.fail(f"{cfg.run_dir / label_file} is damaged ({err}); move it aside to start a new label cache")
     except ForeignLabels as err:
         cli.fail(str(err))
     print(json.dumps(line))

@@ -52,16 +52,20 @@ def lookup_in(table: dict[int, int], keys: np.ndarray) -> tuple[np.ndarray, np.n
     return labels, labels >= 0
 
 
+BOT_LABEL_FILE = "bot_labels.sqlite"  # the bot oracle's labels in the run folder
+
+
 def make_teacher(kind: str, llm: LLMConfig, run_dir: pathlib.Path, bot_accuracy: float = 1.0, seed: int = 0):
     """The teacher ``kind``: None, the bot oracle (right with probability ``bot_accuracy``,
     otherwise a random goal seeded by ``seed``), or the LLM (or a human, through the same label
-    cache) with its labels in ``run_dir``."""
+    cache), with its labels kept in ``run_dir``."""
     if kind == "none":
         return None
     if kind == "bot":
         from jaxhrl.teachers.bot import BotTeacher
 
-        return BotTeacher(accuracy=bot_accuracy, seed=seed)
+        pathlib.Path(run_dir).mkdir(parents=True, exist_ok=True)
+        return BotTeacher(accuracy=bot_accuracy, seed=seed, label_path=str(pathlib.Path(run_dir) / BOT_LABEL_FILE))
     from jaxhrl.teachers.cache import make_llm_teacher
 
     if kind == "human":

@@ -139,15 +139,25 @@ class BotTeacher:
     ``accuracy`` p < 1 makes a teacher of known quality: with probability p a state's label is
     the oracle's, otherwise a uniformly random goal naming an object or door on the grid (the
     oracle's own included). The draw is a function of (seed, state key) alone, so a run repeats
-    whatever order states arrive in, and a state asked twice gets the same label."""
+    whatever order states arrive in, and a state asked twice gets the same label.
+
+    ``label_path``: a label file (`store.LabelStore`) that keeps every label as it is made, so
+    a resumed run still knows the labels of the states in its replay (they are looked up by
+    key, and a key cannot be turned back into a state to ask again)."""
 
     name = "bot"
 
-    def __init__(self, time_limit_s: float = BOT_TIME_LIMIT, accuracy: float = 1.0, seed: int = 0):
+    def __init__(self, time_limit_s: float = BOT_TIME_LIMIT, accuracy: float = 1.0, seed: int = 0,
+                 label_path: str | None = None):
         if not 0.0 <= accuracy <= 1.0:
             raise ValueError(f"bot accuracy must be in [0, 1], got {accuracy}")
         self.time_limit_s, self.accuracy, self.seed = time_limit_s, accuracy, seed
-        self._labels: dict[int, int] = {}
+        self._store = None
+        if label_path is not None:
+            from jaxhrl.teachers.store import LabelStore
+
+            self._store = LabelStore(label_path, f"bot|accuracy={accuracy}|seed={seed}")
+        self._labels: dict[int, int] = {} if self._store is None else self._store.load()
         self._counts = {"queries": 0, "hits": 0, "no_answer": 0, "random": 0}
 
     def _noisy(self, env, key: int, choice: int | None) -> int | None:
@@ -170,7 +180,9 @@ class BotTeacher:
             self._counts["queries"] += 1
             choice = self._noisy(env, key, bot_choice(env, self.time_limit_s))
             self._counts["no_answer"] += choice is None
-            self._labels[key] = -1 if choice is None else choice
+            self._labels[key] = label = -1 if choice is None else choice
+            if self._store is not None:
+                self._store.put(key, label, "", "", env.unwrapped.mission, 0.0)
         return key
 
     def lookup(self, keys):
@@ -185,4 +197,5 @@ class BotTeacher:
             "teacher/labels": float(len(self._labels))}
 
     def close(self) -> None:
-        pass
+        if self._store is not None:
+            self._store.close()

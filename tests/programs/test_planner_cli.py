@@ -40,6 +40,9 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
     resumed = lines_of(run_dir)
     assert [ln["frames"] for ln in resumed] == [256, 512, 768]
     assert resumed[-1]["planner/options"] > lines[-1]["planner/options"]
+    # The oracle's labels came back from its file: the replay's states keep them after a resume.
+    assert (run_dir / "bot_labels.sqlite").exists()
+    assert resumed[-1]["teacher/labels"] >= lines[-1]["teacher/labels"] > 0
     assert json.loads((run_dir / "config.json").read_text())["teacher"] == "bot"  # the saved config won
 
     gif = tmp_path / "episode.gif"

@@ -63,3 +63,24 @@ def test_bot_accuracy_is_seeded_and_per_state():
     assert all(label in prompt.present_choices(e) or label == -1 for e, label in zip(envs, labels(0.0, 1, range(40))[0]))
     with pytest.raises(ValueError):
         BotTeacher(accuracy=1.5)
+
+
+def test_bot_labels_outlive_the_teacher_in_their_file(tmp_path):
+    """A resumed run looks its replay's states up by key: the labels must come back from the
+    file without the states being asked again, and a file of another dial is refused."""
+    from jaxhrl.teachers.store import ForeignLabels
+
+    envs = [env_at("BabyAI-GoToImpUnlock-v0", 2**31 + i) for i in range(6)]
+    path = str(tmp_path / "bot_labels.sqlite")
+    first = BotTeacher(accuracy=0.5, seed=2, label_path=path)
+    keys = np.array([first.observe(e) for e in envs])
+    labels, has = first.lookup(keys)
+    first.close()
+    reopened = BotTeacher(accuracy=0.5, seed=2, label_path=path)
+    again, again_has = reopened.lookup(keys)  # nothing observed: from the file alone
+    np.testing.assert_array_equal(again, labels)
+    np.testing.assert_array_equal(again_has, has)
+    assert has.any() and reopened.stats()["teacher/labels"] == len(set(keys.tolist()))
+    reopened.close()
+    with pytest.raises(ForeignLabels):
+        BotTeacher(accuracy=1.0, seed=2, label_path=path)
