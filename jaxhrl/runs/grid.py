@@ -34,6 +34,10 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RESULT = "result.json"  # an evaluation-only run's figures (the script's last stdout line)
 CPU = "cpu.json"  # the run's CPU and wall seconds, summed over its (resumed) invocations
+# The running invocation's seconds so far, rewritten every CPU_POLL_S: what a killed invocation
+# had spent by its last poll, added to cpu.json when the run is next started.
+CPU_SO_FAR = "cpu.so-far.json"
+CPU_POLL_S = 60.0
 PROVENANCE = "provenance.jsonl"  # one line per invocation: the code, XLA flags and libraries it ran with
 # One XLA thread per run when several share the machine (the runs, not XLA, fill the cores).
 SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
@@ -121,12 +125,13 @@ def execute(job: Job, run_dir=None) -> None:
         log.write(f"$ python {' '.join(args[1:])}\n")
         log.flush()
         add_provenance(run_dir, env)
+        _count_killed_invocation(run_dir)
         start = time.perf_counter()
         child = subprocess.Popen(args, stdout=stdout, stderr=log, env=env, text=True)
-        # wait4, not wait: the child's own CPU time, which the pool's other runs do not blur
-        _, status, usage = os.wait4(child.pid, 0)
+        status, usage = _wait_polling_cpu(child.pid, run_dir, start)
         child.returncode = os.waitstatus_to_exitcode(status)
         add_cpu_time(run_dir, usage.ru_utime + usage.ru_stime, time.perf_counter() - start)
+        (run_dir / CPU_SO_FAR).unlink(missing_ok=True)
         stdout.seek(0)
         output = stdout.read()
         log.write(output)
@@ -138,16 +143,57 @@ def execute(job: Job, run_dir=None) -> None:
         (run_dir / RESULT).write_text((lines[-1] if lines else "{}") + "\n")
 
 
-def add_cpu_time(run_dir, cpu_s: float, wall_s: float) -> None:
-    """Add one invocation's seconds to ``run_dir``'s cpu.json (a resumed run sums its parts; an
-    invocation killed with its pool is not counted, so a resumed run's figure is a lower bound)."""
+def _wait_polling_cpu(pid: int, run_dir: pathlib.Path, start: float):
+    """Wait for the child ``pid``; every `CPU_POLL_S` write its seconds so far to `CPU_SO_FAR`.
+    Returns wait4's (status, rusage): the child's own CPU time, which the pool's other runs do
+    not blur."""
+    next_poll = time.perf_counter() + CPU_POLL_S
+    while True:
+        done, status, usage = os.wait4(pid, os.WNOHANG)
+        if done:
+            return status, usage
+        if time.perf_counter() >= next_poll:
+            cpu_s = process_cpu_seconds(pid)
+            if cpu_s is not None:
+                _write_json(run_dir / CPU_SO_FAR, {"cpu_s": cpu_s, "wall_s": time.perf_counter() - start})
+            next_poll += CPU_POLL_S
+        time.sleep(0.5)
+
+
+def process_cpu_seconds(pid: int) -> float | None:
+    """User + system seconds of a running process, all its threads (Linux /proc; None elsewhere)."""
+    try:
+        stat = pathlib.Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def _count_killed_invocation(run_dir: pathlib.Path) -> None:
+    """An invocation killed with its pool left its seconds so far: count them, once."""
+    so_far = run_dir / CPU_SO_FAR
+    if so_far.exists():
+        spent = json.loads(so_far.read_text())
+        add_cpu_time(run_dir, spent["cpu_s"], spent["wall_s"], killed=True)
+        so_far.unlink()
+
+
+def add_cpu_time(run_dir, cpu_s: float, wall_s: float, killed: bool = False) -> None:
+    """Add one invocation's seconds to ``run_dir``'s cpu.json (a resumed run sums its parts). A
+    ``killed`` invocation's are those of its last poll, up to `CPU_POLL_S` short; ``killed``
+    counts them. Invocations killed before polls existed are missing: a lower bound for those."""
     path = pathlib.Path(run_dir) / CPU
     total = json.loads(path.read_text()) if path.exists() else {"cpu_s": 0.0, "wall_s": 0.0, "invocations": 0}
     total = {"cpu_s": total["cpu_s"] + cpu_s, "wall_s": total["wall_s"] + wall_s,
-             "invocations": total["invocations"] + 1}
-    tmp = path.with_name(f".{CPU}.tmp")
+             "invocations": total["invocations"] + 1, "killed": total.get("killed", 0) + killed}
+    _write_json(path, total)
+
+
+def _write_json(path: pathlib.Path, figures: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
     # to the millisecond: a run of a fraction of a second still shows its time
-    rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in total.items()}
+    rounded = {k: round(v, 3) if isinstance(v, float) else v for k, v in figures.items()}
     tmp.write_text(json.dumps(rounded) + "\n")
     os.replace(tmp, path)
 

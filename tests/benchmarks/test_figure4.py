@@ -162,6 +162,26 @@ def test_a_run_records_its_cpu_time_summed_over_invocations(tmp_path):
     assert experiments.cpu_seconds(run) == total["cpu_s"] and experiments.cpu_seconds(tmp_path) is None
 
 
+def test_a_killed_invocation_counts_its_cpu_time_up_to_its_last_poll(tmp_path, monkeypatch):
+    from jaxhrl.runs import grid as experiments
+
+    monkeypatch.setattr(experiments, "CPU_POLL_S", 0.2)
+    busy = subprocess.Popen([sys.executable, "-c", "import time\nt = time.process_time()\n"
+                             "while time.process_time() - t < 1.5: pass"])
+    status, usage = experiments._wait_polling_cpu(busy.pid, tmp_path, time.perf_counter())
+    polled = json.loads((tmp_path / experiments.CPU_SO_FAR).read_text())
+    assert os.waitstatus_to_exitcode(status) == 0 and 0.5 < polled["cpu_s"] <= usage.ru_utime + usage.ru_stime + 0.05
+    assert experiments.process_cpu_seconds(os.getpid()) == pytest.approx(time.process_time(), abs=0.5)
+
+    run = tmp_path / "run"  # as a killed invocation leaves it: its seconds so far, no cpu.json
+    run.mkdir()
+    (run / experiments.CPU_SO_FAR).write_text(json.dumps({"cpu_s": 5.0, "wall_s": 6.0}))
+    experiments.execute(experiments.Job(run, "this", (), frames=None))
+    total = json.loads((run / "cpu.json").read_text())
+    assert total["invocations"] == 2 and total["killed"] == 1 and total["cpu_s"] > 5.0 and total["wall_s"] > 6.0
+    assert not (run / experiments.CPU_SO_FAR).exists()
+
+
 def test_bootstrap_interval_of_the_mean_over_seeds():
     from jaxhrl.benchmarks import figure4
 
