@@ -66,6 +66,12 @@ class PlannerTrainConfig:
     bot_accuracy: float = dataclasses.field(default=1.0, metadata={"range": FRACTION})
     """--teacher bot: the probability of the oracle's label; otherwise a uniformly random goal
     naming an object on the grid (seeded by --seed and the state, so runs repeat)."""
+    explore_advice: float = dataclasses.field(default=0.0, metadata={"range": FRACTION})
+    """Probability that an exploratory (epsilon) choice is drawn from the advisor's softmax
+    instead of uniformly: the advisor is a second network of the planner's architecture that
+    learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
+    choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
+    does nothing else. 0: no advisor. Needs a teacher."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (train/skills.py run folders)."""
     skill_temperature: float | None = None

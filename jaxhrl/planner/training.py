@@ -18,10 +18,10 @@ import time
 import jax
 import numpy as np
 
-from jaxhrl.env import envs
+from jaxhrl.env import envs, vocab
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.nets.planner import PlannerNet
-from jaxhrl.planner import dqn
+from jaxhrl.planner import advice, dqn
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.evaluation import evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.options import OptionRunner
@@ -142,9 +142,11 @@ def margin_scale(cfg: PlannerTrainConfig, frames: int) -> float:
 
 
 def teacher_heard(cfg: PlannerTrainConfig, frames: int) -> bool:
-    """Whether labels still change the updates. Once the bonus and the margin loss are both
-    annealed to 0 no new query is sent: an embedded LLM would otherwise hold a core to the end."""
-    return bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
+    """Whether labels still change the updates (or the advisor, which learns them throughout).
+    Once the bonus and the margin loss are both annealed to 0 no new query is sent: an embedded
+    LLM would otherwise hold a core to the end."""
+    return (bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
+            or cfg.explore_advice > 0)
 
 
 def train(cfg: PlannerTrainConfig) -> dict:
@@ -152,6 +154,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
     run_dir = pathlib.Path(cfg.run_dir)
     skills = load_skills(cfg.skills_dir, cfg.skill_temperature)
     net, state, q_values, update = build(cfg)
+    advisor = Advisor(cfg, net) if cfg.explore_advice > 0 else None
     run = Run(cfg, desc=f"planner {cfg.teacher} {cfg.env}", sidecar="replay")
     fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None}
     replay = ReplayBuffer(cfg.dqn.buffer_size, grid_shape(cfg.env))
@@ -161,7 +164,9 @@ def train(cfg: PlannerTrainConfig) -> dict:
         if "replay_size" in saved and (replay.size, replay.cursor) != (saved["replay_size"], saved["replay_cursor"]):
             raise ValueError(f"{path} holds {replay.size} options, its checkpoint {saved['replay_size']}")
 
-    state, host, _ = run.start(state, fresh, load_replay)
+    # With an advisor the checkpoint holds both networks' training states.
+    saved, host, _ = run.start(state if advisor is None else (state, advisor.state), fresh, load_replay)
+    state = saved if advisor is None else advisor.restored(saved)
     nstep = NStep(cfg.dqn.n_step)
     rng = np.random.default_rng(cfg.seed)
     if host["rng"]:
@@ -189,10 +194,11 @@ def train(cfg: PlannerTrainConfig) -> dict:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
             idx = runner.pending()
             if len(idx):
-                runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent))
+                runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent,
+                                                advisor))
                 teaching.offer(runner, idx, env_frames, teacher_heard(cfg, frames))
             teaching.bound_lag(env_frames)
-            future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus) if work else None
+            future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus, advisor) if work else None
             ends = runner.step()
             if future is not None:
                 state, metrics = future.result()
@@ -228,7 +234,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
             last["planner/margin_scale"] = margin_scale(cfg, frames)
             last.update(teaching.pop_stats())
-            run.commit(state, {"frames": frames, "options": options, "grad_steps": grad_steps,
+            run.commit(state if advisor is None else (state, advisor.state), {"frames": frames, "options": options, "grad_steps": grad_steps,
                                "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state,
                                "replay_size": replay.size, "replay_cursor": replay.cursor}, last, replay.save)
             run.bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.3f}")
@@ -243,19 +249,56 @@ def train(cfg: PlannerTrainConfig) -> dict:
     return last or run.last_line()  # nothing done: a resumed, finished run reports its last line
 
 
-def _apply_updates(update, state, work, literal):
+def _apply_updates(update, state, work, literal, advisor=None):
     metrics = []
     for batch, label, has, lam, margin in work:
         state, m = update(state, batch, label, has, lam, literal, margin)
+        if advisor is not None:  # the same batch and labels: the advisor learns what the bonus sees
+            m = {**m, **advisor.update(batch, label, has)}
         metrics.append(m)
     return state, metrics
 
 
-def _choose(runner, idx, q_values, params, eps, rng, mask_absent):
-    """Epsilon-greedy choices for the envs ``idx``."""
+class Advisor:
+    """The advisor's training state beside the DQN's (`planner/advice.py`); ``update`` runs in
+    the update worker, ``explore`` in the host loop once that worker's updates are done."""
+
+    def __init__(self, cfg: PlannerTrainConfig, net):
+        self.share = cfg.explore_advice
+        self.state = advice.init_advisor(net, grid_shape(cfg.env), jax.random.key(cfg.seed + 2), cfg.dqn.lr)
+        self._update = advice.make_advice_update(net)
+        self._logits = dqn.make_q_values(net)  # the same masked forward pass, read as logits
+
+    def restored(self, saved):
+        state, self.state = saved
+        return state
+
+    def update(self, batch, label, has) -> dict:
+        self.state, metrics = self._update(self.state, batch, label, has)
+        return metrics
+
+    def explore(self, runner, idx, valid, rng) -> np.ndarray:
+        """Choices for the exploring envs ``idx``, drawn from the advisor's softmax over the valid ones."""
+        obs = runner.observations(np.arange(runner.vec.num_envs))
+        tokens, mask = vocab.trim(obs.tokens, obs.mask)
+        logits = np.asarray(self._logits(self.state.params, obs.grid, tokens, mask, valid), np.float64)[idx]
+        p = np.exp(logits - logits.max(-1, keepdims=True)) * valid[idx]
+        p /= p.sum(-1, keepdims=True)
+        return np.array([rng.choice(len(row), p=row) for row in p], np.int32)
+
+
+def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None):
+    """Epsilon-greedy choices for the envs ``idx``; with an advisor, an exploratory choice is
+    its draw with probability ``advisor.share``, else uniform over the valid choices."""
     greedy, valid = greedy_choices(runner, q_values, params, mask_absent)
     choices = greedy[idx]
-    for k in np.flatnonzero(rng.random(len(idx)) < eps):
+    explored = np.flatnonzero(rng.random(len(idx)) < eps)
+    if advisor is not None and len(explored):
+        advised = explored[rng.random(len(explored)) < advisor.share]
+        if len(advised):
+            choices[advised] = advisor.explore(runner, idx[advised], valid, rng)
+        explored = np.setdiff1d(explored, advised)
+    for k in explored:
         choices[k] = rng.choice(np.flatnonzero(valid[idx[k]]))
     return choices.astype(np.int32)
 

@@ -44,6 +44,8 @@ def validate(cfg):
     except ValueError as err:
         raise cli.UsageError(str(err)) from None
     cli.check_ranges(cfg)
+    if not fixed and cfg.explore_advice > 0 and cfg.teacher == "none":
+        raise cli.UsageError("--explore-advice needs a teacher (--teacher llm or bot): the advisor learns its labels")
     if not fixed and cfg.dqn.warmup > cfg.dqn.buffer_size:
         raise cli.UsageError(f"--dqn.warmup {cfg.dqn.warmup} exceeds --dqn.buffer-size {cfg.dqn.buffer_size}: "
                              "no gradient step would ever run")

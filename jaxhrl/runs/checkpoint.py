@@ -53,12 +53,28 @@ def describe(err: Exception) -> str:
     return f"{type(err).__name__}: {text[:160]}" if text else type(err).__name__
 
 
+COMPANION = "companion_"  # key prefix of a saved tuple's companion states
+
+
 def _items(state) -> dict:
-    """What is saved of a train state: params, optimiser state, step (+ a DQN's target params)."""
+    """What is saved of a train state: params, optimiser state, step (+ a DQN's target params).
+    A tuple (main, *companions) saves the main state as one alone, so that its params are what
+    `restore_params` reads, and each companion (e.g. the planner's advisor) under its own key."""
+    if isinstance(state, tuple):
+        main, *companions = state
+        return _items(main) | {f"{COMPANION}{i}": _items(c) for i, c in enumerate(companions)}
     items = {"params": state.params, "opt_state": state.opt_state, "step": state.step}
     if getattr(state, "target_params", None) is not None:
         items["target_params"] = state.target_params
     return items
+
+
+def _replace(like, restored: dict):
+    if isinstance(like, tuple):
+        main, *companions = like
+        own = {k: v for k, v in restored.items() if not k.startswith(COMPANION)}
+        return (main.replace(**own), *(c.replace(**restored[f"{COMPANION}{i}"]) for i, c in enumerate(companions)))
+    return like.replace(**restored)
 
 
 # The host key `ship_skill` writes beside a parameters-only checkpoint: the run it was copied from.
@@ -95,7 +111,8 @@ class Checkpointer:
         return sorted(self._manager.all_steps())
 
     def restore(self, like, step=None):
-        """Restore into ``like`` (a TrainState): keeps its apply_fn/tx, so nothing recompiles."""
+        """Restore into ``like`` (a TrainState, or a tuple of them as `_items` saves it): keeps
+        their apply_fn/tx, so nothing recompiles."""
         step = self._manager.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError("no checkpoint to restore")
@@ -103,7 +120,7 @@ class Checkpointer:
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         out = self._manager.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract), host=ocp.args.JsonRestore()))
-        return like.replace(**out.state), dict(out.host)
+        return _replace(like, out.state), dict(out.host)
 
     def restore_params(self, step=None):
         """Only the parameters of a checkpoint, as saved (no train state or optimiser needed).

@@ -90,6 +90,8 @@ def test_a_number_outside_its_range_is_one_line_and_exit_2(capsys, program, flag
     (["--gamma", "nan"], "--gamma"),
     (["--dqn.warmup", "100", "--dqn.buffer-size", "10"], "--dqn.warmup"),
     (["--planner", "bot", "--eval-episodes", "0"], "--eval-episodes"),
+    (["--explore-advice", "1.5"], "--explore-advice"),
+    (["--teacher", "none", "--explore-advice", "0.5"], "--explore-advice"),
 ])
 def test_the_planner_program_writes_nothing_for_a_bad_number(tmp_path, capsys, args, needle):
     from jaxhrl.programs import planner
