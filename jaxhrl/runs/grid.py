@@ -116,6 +116,8 @@ def archive(run_dir, archive_dir) -> None:
 def execute(job: Job, run_dir=None) -> None:
     """Run ``job`` to completion in ``run_dir`` (default job.run_dir); output appends to stdout.log."""
     run_dir = pathlib.Path(run_dir or job.run_dir)
+    if run_dir.exists():  # also a run whose last invocation was killed after writing its last line
+        _count_killed_invocation(run_dir)
     if finished(job, run_dir):
         return
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -125,7 +127,6 @@ def execute(job: Job, run_dir=None) -> None:
         log.write(f"$ python {' '.join(args[1:])}\n")
         log.flush()
         add_provenance(run_dir, env)
-        _count_killed_invocation(run_dir)
         start = time.perf_counter()
         child = subprocess.Popen(args, stdout=stdout, stderr=log, env=env, text=True)
         status, usage = _wait_polling_cpu(child.pid, run_dir, start)
@@ -161,22 +162,26 @@ def _wait_polling_cpu(pid: int, run_dir: pathlib.Path, start: float):
 
 
 def process_cpu_seconds(pid: int) -> float | None:
-    """User + system seconds of a running process, all its threads (Linux /proc; None elsewhere)."""
+    """User + system seconds of a running process, all its threads and the children it has
+    waited for, as wait4 counts them (Linux /proc; None elsewhere). Children still running are
+    not counted: the grid's programs run their teachers in process."""
     try:
         stat = pathlib.Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
     fields = stat.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    return sum(int(f) for f in fields[11:15]) / os.sysconf("SC_CLK_TCK")  # utime, stime, cutime, cstime
 
 
 def _count_killed_invocation(run_dir: pathlib.Path) -> None:
-    """An invocation killed with its pool left its seconds so far: count them, once."""
-    so_far = run_dir / CPU_SO_FAR
+    """An invocation killed with its pool left its seconds so far: count them, once (the file is
+    moved aside first: a kill in between loses them rather than counting them twice)."""
+    so_far, counting = run_dir / CPU_SO_FAR, run_dir / f".{CPU_SO_FAR}.counting"
     if so_far.exists():
-        spent = json.loads(so_far.read_text())
+        os.replace(so_far, counting)
+        spent = json.loads(counting.read_text())
         add_cpu_time(run_dir, spent["cpu_s"], spent["wall_s"], killed=True)
-        so_far.unlink()
+        counting.unlink()
 
 
 def add_cpu_time(run_dir, cpu_s: float, wall_s: float, killed: bool = False) -> None:

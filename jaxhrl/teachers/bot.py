@@ -156,7 +156,9 @@ class BotTeacher:
         if label_path is not None:
             from jaxhrl.teachers.store import LabelStore
 
-            self._store = LabelStore(label_path, f"bot|accuracy={accuracy}|seed={seed}")
+            # The seed draws the dial's random labels: the oracle's own do not depend on it.
+            identity = f"bot|accuracy={accuracy}" + (f"|seed={seed}" if accuracy < 1 else "")
+            self._store = LabelStore(label_path, identity)
         self._labels: dict[int, int] = {} if self._store is None else self._store.load()
         self._counts = {"queries": 0, "hits": 0, "no_answer": 0, "random": 0}
 

@@ -171,7 +171,9 @@ def test_a_killed_invocation_counts_its_cpu_time_up_to_its_last_poll(tmp_path, m
     status, usage = experiments._wait_polling_cpu(busy.pid, tmp_path, time.perf_counter())
     polled = json.loads((tmp_path / experiments.CPU_SO_FAR).read_text())
     assert os.waitstatus_to_exitcode(status) == 0 and 0.5 < polled["cpu_s"] <= usage.ru_utime + usage.ru_stime + 0.05
-    assert experiments.process_cpu_seconds(os.getpid()) == pytest.approx(time.process_time(), abs=0.5)
+    own = os.times()  # this process, and the children it has waited for (the busy one above)
+    expected = own.user + own.system + own.children_user + own.children_system
+    assert experiments.process_cpu_seconds(os.getpid()) == pytest.approx(expected, abs=0.5)
 
     run = tmp_path / "run"  # as a killed invocation leaves it: its seconds so far, no cpu.json
     run.mkdir()
