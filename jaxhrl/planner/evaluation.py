@@ -81,13 +81,19 @@ def _oracle_agreement(runner, idx, choices) -> list[tuple[bool, bool]]:
     return out
 
 
-def greedy_choices(runner, q_values, params, mask_absent: bool = True):
-    """([N] greedy choices, [N, 48] valid choices) for every env of ``runner`` (all envs: one
-    shape, one compile)."""
+def decision_inputs(runner, mask_absent: bool = True):
+    """(grid, tokens, mask, valid): a planner network's inputs for every env of ``runner`` (all
+    envs: one shape, one compile)."""
     obs = runner.observations(np.arange(runner.vec.num_envs))
     tokens, mask = vocab.trim(obs.tokens, obs.mask)
-    valid = obs.valid if mask_absent else np.ones_like(obs.valid)
-    return np.asarray(q_values(params, obs.grid, tokens, mask, valid)).argmax(-1), valid
+    return obs.grid, tokens, mask, obs.valid if mask_absent else np.ones_like(obs.valid)
+
+
+def greedy_choices(runner, q_values, params, mask_absent: bool = True, inputs=None):
+    """([N] greedy choices, [N, 48] valid choices) for every env of ``runner``; ``inputs``:
+    its `decision_inputs`, when already made."""
+    inputs = decision_inputs(runner, mask_absent) if inputs is None else inputs
+    return np.asarray(q_values(params, *inputs)).argmax(-1), inputs[3]
 
 
 def greedy_dqn(q_values, params, mask_absent: bool = True):

@@ -18,12 +18,12 @@ import time
 import jax
 import numpy as np
 
-from jaxhrl.env import envs, vocab
+from jaxhrl.env import envs
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.nets.planner import PlannerNet
 from jaxhrl.planner import advice, dqn
 from jaxhrl.planner.config import PlannerTrainConfig
-from jaxhrl.planner.evaluation import evaluate_planner, greedy_choices, greedy_dqn
+from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.planner.replay import NStep, ReplayBuffer
 from jaxhrl.runs import config as run_config
@@ -164,8 +164,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
         if "replay_size" in saved and (replay.size, replay.cursor) != (saved["replay_size"], saved["replay_cursor"]):
             raise ValueError(f"{path} holds {replay.size} options, its checkpoint {saved['replay_size']}")
 
-    # With an advisor the checkpoint holds both networks' training states.
-    saved, host, _ = run.start(state if advisor is None else (state, advisor.state), fresh, load_replay)
+    saved, host, _ = run.start(_to_save(state, advisor), fresh, load_replay)
     state = saved if advisor is None else advisor.restored(saved)
     nstep = NStep(cfg.dqn.n_step)
     rng = np.random.default_rng(cfg.seed)
@@ -234,7 +233,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
             last["planner/margin_scale"] = margin_scale(cfg, frames)
             last.update(teaching.pop_stats())
-            run.commit(state if advisor is None else (state, advisor.state), {"frames": frames, "options": options, "grad_steps": grad_steps,
+            run.commit(_to_save(state, advisor), {"frames": frames, "options": options, "grad_steps": grad_steps,
                                "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state,
                                "replay_size": replay.size, "replay_cursor": replay.cursor}, last, replay.save)
             run.bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.3f}")
@@ -259,6 +258,11 @@ def _apply_updates(update, state, work, literal, advisor=None):
     return state, metrics
 
 
+def _to_save(state, advisor):
+    """What a checkpoint holds: the DQN's training state, and the advisor's beside it if any."""
+    return state if advisor is None else (state, advisor.state)
+
+
 class Advisor:
     """The advisor's training state beside the DQN's (`planner/advice.py`); ``update`` runs in
     the update worker, ``explore`` in the host loop once that worker's updates are done."""
@@ -277,11 +281,11 @@ class Advisor:
         self.state, metrics = self._update(self.state, batch, label, has)
         return metrics
 
-    def explore(self, runner, idx, valid, rng) -> np.ndarray:
-        """Choices for the exploring envs ``idx``, drawn from the advisor's softmax over the valid ones."""
-        obs = runner.observations(np.arange(runner.vec.num_envs))
-        tokens, mask = vocab.trim(obs.tokens, obs.mask)
-        logits = np.asarray(self._logits(self.state.params, obs.grid, tokens, mask, valid), np.float64)[idx]
+    def explore(self, inputs, idx, rng) -> np.ndarray:
+        """Choices for the exploring envs ``idx``, drawn from the advisor's softmax over the valid
+        ones (``inputs``: `decision_inputs` of every env)."""
+        valid = inputs[3]
+        logits = np.asarray(self._logits(self.state.params, *inputs), np.float64)[idx]
         p = np.exp(logits - logits.max(-1, keepdims=True)) * valid[idx]
         p /= p.sum(-1, keepdims=True)
         return np.array([rng.choice(len(row), p=row) for row in p], np.int32)
@@ -290,13 +294,14 @@ class Advisor:
 def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None):
     """Epsilon-greedy choices for the envs ``idx``; with an advisor, an exploratory choice is
     its draw with probability ``advisor.share``, else uniform over the valid choices."""
-    greedy, valid = greedy_choices(runner, q_values, params, mask_absent)
+    inputs = decision_inputs(runner, mask_absent)
+    greedy, valid = greedy_choices(runner, q_values, params, mask_absent, inputs)
     choices = greedy[idx]
     explored = np.flatnonzero(rng.random(len(idx)) < eps)
     if advisor is not None and len(explored):
         advised = explored[rng.random(len(explored)) < advisor.share]
         if len(advised):
-            choices[advised] = advisor.explore(runner, idx[advised], valid, rng)
+            choices[advised] = advisor.explore(inputs, idx[advised], rng)
         explored = np.setdiff1d(explored, advised)
     for k in explored:
         choices[k] = rng.choice(np.flatnonzero(valid[idx[k]]))
