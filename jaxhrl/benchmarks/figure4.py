@@ -379,9 +379,10 @@ def whole_grid(cfg: Figure4Config) -> Figure4Config:
         return tuple(dict.fromkeys((*given, *default)))
 
     # The default seeds first: an evaluation-only planner runs once, under the first seed. The
-    # summary's levels first too, so that a summary lists them in one order whatever ran last.
+    # summary's levels and methods first too, so that a summary lists them in one order whatever
+    # ran last.
     return dataclasses.replace(cfg, levels=union(cfg.summary_levels, cfg.levels),
-                               methods=union(cfg.methods, cfg.summary_methods),
+                               methods=union(cfg.summary_methods, cfg.methods),
                                seeds=union(SEEDS, cfg.seeds))
 
 

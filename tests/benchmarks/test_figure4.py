@@ -231,12 +231,14 @@ def test_every_method_is_a_valid_command_line_of_its_program():
     assert (parsed["dial-dqn"].teacher, parsed["dial-dqn"].bot_accuracy) == ("bot", 0.6)
 
 
-def test_a_summary_lists_the_levels_in_one_order_whatever_the_command_ran():
+def test_a_summary_lists_the_levels_and_methods_in_one_order_whatever_the_command_ran():
     from jaxhrl.benchmarks import figure4
 
-    cfg = figure4.Figure4Config(levels=("BabyAI-GoToObj-v0", figure4.LEVELS[2]), seeds=(4,)).resolved()
+    cfg = figure4.Figure4Config(levels=("BabyAI-GoToObj-v0", figure4.LEVELS[2]), methods=("bot-dqn", "dqn"),
+                                seeds=(4,)).resolved()
     whole = figure4.whole_grid(cfg)
     assert whole.levels == (*figure4.LEVELS, "BabyAI-GoToObj-v0") and whole.seeds == (*figure4.SEEDS, 4)
+    assert whole.methods == tuple(figure4.METHODS)
     # a grid on one level of its own: its summary does not list the test levels as not finished
     alone = ("BabyAI-GoToObj-v0",)
     one_level = figure4.Figure4Config(levels=alone, summary_levels=alone).resolved()
