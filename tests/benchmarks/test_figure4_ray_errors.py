@@ -22,25 +22,39 @@ def figure4(tmp_path, address, *extra, env=()):
     return out, time.monotonic() - t
 
 
-def test_an_address_where_nothing_listens_fails_at_once(tmp_path):
+@pytest.fixture(scope="module")
+def malformed(tmp_path_factory):
+    """The script on an address it never contacts: its output, and its seconds, which are its
+    start-up (imports) on this machine at this load, the yardstick of "at once" below."""
     pytest.importorskip("ray")
+    root = tmp_path_factory.mktemp("malformed")
+    out, seconds = figure4(root, "no-port-here")
+    return out, seconds, root
+
+
+@pytest.fixture(scope="module")
+def startup_seconds(malformed):
+    return malformed[1]
+
+
+def test_an_address_where_nothing_listens_fails_at_once(tmp_path, startup_seconds):
     with socket.socket() as s:  # a free port, closed again: nothing listens there
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out, seconds = figure4(tmp_path, f"127.0.0.1:{port}")
     assert out.returncode == 2 and out.stderr.strip().splitlines() == [
         f"error: no Ray cluster at 127.0.0.1:{port} (Connection refused)"], out.stderr[-2000:]
-    assert seconds < 30 and not (tmp_path / "root").exists()
+    assert seconds < startup_seconds + 20 and not (tmp_path / "root").exists()
 
 
-def test_a_malformed_address_is_one_line(tmp_path):
-    pytest.importorskip("ray")
-    out, _ = figure4(tmp_path, "no-port-here")
+def test_a_malformed_address_is_one_line(malformed):
+    out, _, root = malformed
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and "HOST:PORT" in out.stderr
+    assert not (root / "root").exists()
 
 
 @pytest.mark.parametrize("auth", ["token", "disabled"])
-def test_a_server_that_never_answers_gives_up_after_the_timeout(tmp_path, auth):
+def test_a_server_that_never_answers_gives_up_after_the_timeout(tmp_path, auth, startup_seconds):
     """With token authentication on (no token here) Ray refuses at once; with it disabled, as with
     a cluster whose authentication differs, ray.init would wait forever."""
     pytest.importorskip("ray")
@@ -52,4 +66,4 @@ def test_a_server_that_never_answers_gives_up_after_the_timeout(tmp_path, auth):
         out, seconds = figure4(tmp_path, address, "--ray-timeout", "3", env=env)
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1 and address in lines[0], out.stderr[-2000:]
-    assert seconds < 40 and not (tmp_path / "root").exists()
+    assert seconds < startup_seconds + 3 + 20 and not (tmp_path / "root").exists()
