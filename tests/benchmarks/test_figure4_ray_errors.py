@@ -32,12 +32,8 @@ def malformed(tmp_path_factory):
     return out, seconds, root
 
 
-@pytest.fixture(scope="module")
-def startup_seconds(malformed):
-    return malformed[1]
-
-
-def test_an_address_where_nothing_listens_fails_at_once(tmp_path, startup_seconds):
+def test_an_address_where_nothing_listens_fails_at_once(tmp_path, malformed):
+    startup_seconds = malformed[1]
     with socket.socket() as s:  # a free port, closed again: nothing listens there
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -54,10 +50,10 @@ def test_a_malformed_address_is_one_line(malformed):
 
 
 @pytest.mark.parametrize("auth", ["token", "disabled"])
-def test_a_server_that_never_answers_gives_up_after_the_timeout(tmp_path, auth, startup_seconds):
+def test_a_server_that_never_answers_gives_up_after_the_timeout(tmp_path, auth, malformed):
     """With token authentication on (no token here) Ray refuses at once; with it disabled, as with
     a cluster whose authentication differs, ray.init would wait forever."""
-    pytest.importorskip("ray")
+    startup_seconds = malformed[1]
     with socket.socket() as server:
         server.bind(("127.0.0.1", 0))
         server.listen(16)  # accepts connections (the kernel does), never answers
