@@ -1,6 +1,7 @@
 """The method's ablation: the DQN planner taught by nobody, the LLM and the BabyAI bot, several
-seeds each, the same frame budget; success-rate and return curves (mean and 95% confidence
-interval over seeds) in one PNG and a markdown table.
+seeds each, the same frame budget; success-rate and return curves (mean and 95% percentile-
+bootstrap interval of the mean over seeds, as in benchmarks/figure4.py) in one PNG and a markdown
+table.
 
 Example: python benchmarks/ablation.py --frames 1000000 --seeds 1 2 3 --jobs 2
 Teacher quality sweep: a teacher ``bot@P`` is the bot oracle right with probability P (otherwise
@@ -21,8 +22,9 @@ import shlex
 import numpy as np
 import tqdm
 
+from jaxhrl.benchmarks.statistics import seed_statistics
 from jaxhrl.runs import cli
-from jaxhrl.runs import grid as experiments  # noqa: E402
+from jaxhrl.runs import grid as experiments
 
 PAPER = {"none": "pure DQN ~0.11", "llm": "LLM+DQN ~0.13-0.17", "bot": "-"}  # return at 1e6 frames
 
@@ -64,16 +66,6 @@ def check_arm(arm: str) -> bool:
         return False
 
 
-def ci95(values) -> float | None:
-    """Half-width of the 95% Student-t confidence interval of the mean (None for one value)."""
-    from scipy import stats
-
-    values = np.asarray(values, float)
-    if len(values) < 2:
-        return None
-    return float(stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values)))
-
-
 def _job(cfg: AblationConfig, teacher: str, seed: int) -> experiments.Job:
     args = (*arm_args(teacher), "--env", cfg.env, "--seed", str(seed), "--frames", str(cfg.frames),
             "--log-interval", str(cfg.log_interval), "--eval-episodes", str(cfg.eval_episodes), "--resume",
@@ -98,7 +90,8 @@ def summarise(cfg: AblationConfig) -> dict:
             "success_rate_std": float(np.std(figure("eval/success_rate"))),
             "return_mean_mean": float(np.mean(figure("eval/return_mean"))),
             "return_mean_std": float(np.std(figure("eval/return_mean"))),
-            "success_rate_ci95": ci95(figure("eval/success_rate")), "return_mean_ci95": ci95(figure("eval/return_mean")),
+            "success_rate_ci95": seed_statistics(figure("eval/success_rate"))["ci95"],
+            "return_mean_ci95": seed_statistics(figure("eval/return_mean"))["ci95"],
             "fps_mean": float(np.mean([np.mean([ln["fps"] for ln in r]) for r in runs])),
             "label_fraction": [f.get("teacher/label_fraction") for f in final],
             "labels": [f.get("teacher/labels") for f in final],
@@ -120,12 +113,10 @@ def plot(summary: dict, path: pathlib.Path, env: str) -> None:
         frames = np.array(s["curves"]["frames"])
         for ax, key in zip(axes, ("success_rate", "return_mean")):
             n = min(len(frames), *(len(c) for c in s["curves"][key]))
-            curves = np.array([c[:n] for c in s["curves"][key]], float)
-            mean = curves.mean(0)
-            ax.plot(frames[:n], mean, label=f"teacher {teacher}")
-            if len(curves) > 1:  # 95% CI of the mean over seeds
-                half = np.array([ci95(curves[:, k]) for k in range(n)])
-                ax.fill_between(frames[:n], mean - half, mean + half, alpha=0.2)
+            stats = seed_statistics([c[:n] for c in s["curves"][key]])
+            ax.plot(frames[:n], stats["mean"], label=f"teacher {teacher}")
+            if stats["ci95"] is not None:  # 95% bootstrap interval of the mean over seeds
+                ax.fill_between(frames[:n], *stats["ci95"], alpha=0.2)
     for ax, title in zip(axes, ("held-out success rate", "held-out return")):
         ax.set_xlabel("frames")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
@@ -137,13 +128,13 @@ def plot(summary: dict, path: pathlib.Path, env: str) -> None:
 
 
 def table(summary: dict) -> str:
-    rows = ["| teacher | seeds | frames | success (mean ± 95% CI) | return (mean ± 95% CI) | paper (return) | fps | labels |",
+    rows = ["| teacher | seeds | frames | success: mean [95% CI] | return: mean [95% CI] | paper (return) | fps | labels |",
             "|---|---|---|---|---|---|---|---|"]
     for teacher, s in summary.items():
         labels = "-" if s["labels"][0] is None else "/".join(str(int(x)) for x in s["labels"])
-        ci = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-        rows.append(f"| {teacher} | {len(s['seeds'])} | {s['frames']:,} | {s['success_rate_mean']:.3f} ± "
-                    f"{ci(s['success_rate_ci95'])} | {s['return_mean_mean']:.3f} ± {ci(s['return_mean_ci95'])} | "
+        ci = lambda v: "" if v is None else f" [{v[0]:.3f}, {v[1]:.3f}]"  # noqa: E731
+        rows.append(f"| {teacher} | {len(s['seeds'])} | {s['frames']:,} | {s['success_rate_mean']:.3f}"
+                    f"{ci(s['success_rate_ci95'])} | {s['return_mean_mean']:.3f}{ci(s['return_mean_ci95'])} | "
                     f"{PAPER.get(teacher.partition('@')[0], '-')} | {s['fps_mean']:.0f} | {labels} |")
     return "\n".join(rows) + "\n"
 

@@ -120,6 +120,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, needle)
 def test_finished_and_run_folder_archives(tmp_path):
     """What resumption and Ray transport rest on: a run is finished only at its frame budget (or,
     evaluation-only, with its result.json); a folder survives pack/unpack and replaces the old one."""
+    from jaxhrl.runs import cluster
     from jaxhrl.runs import grid as experiments
 
     run = tmp_path / "run"
@@ -133,15 +134,16 @@ def test_finished_and_run_folder_archives(tmp_path):
     assert not experiments.finished(experiments.Job(run, "train/planner.py", (), frames=None))
     (run / "checkpoints" / "4").mkdir(parents=True)
     (run / "checkpoints" / "4" / "state").write_bytes(b"\0\1\2")
-    archive = experiments.pack(run)
+    archive = cluster.pack(run)
     (run / "stale").write_text("replaced by the archive")
-    experiments.unpack(archive, run)
+    cluster.unpack(archive, run)
     assert sorted(p.relative_to(run).as_posix() for p in run.rglob("*")) == [
         "checkpoints", "checkpoints/4", "checkpoints/4/state", "metrics.jsonl"]
-    assert experiments.pack(tmp_path / "none") is None
+    assert cluster.pack(tmp_path / "none") is None
 
 
 def test_a_run_records_its_cpu_time_summed_over_invocations(tmp_path):
+    from jaxhrl.runs import cputime, provenance
     from jaxhrl.runs import grid as experiments
 
     run = tmp_path / "run"
@@ -151,70 +153,71 @@ def test_a_run_records_its_cpu_time_summed_over_invocations(tmp_path):
     assert first["invocations"] == 1 and first["cpu_s"] > 0 and first["wall_s"] > 0
     assert (run / "result.json").exists() and "Zen" in (run / "stdout.log").read_text()
     line = json.loads((run / "provenance.jsonl").read_text())
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=experiments.ROOT, capture_output=True, text=True)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=provenance.ROOT, capture_output=True, text=True)
     assert line["commit"] == (head.stdout.strip() if head.returncode == 0 else None)
     assert line["xla_flags"] == os.environ.get("XLA_FLAGS")
     assert line["jax"] == importlib.metadata.version("jax")
     assert line["cpu"] and line["modified"] in (True, False, None)
-    experiments.add_cpu_time(run, 2.0, 3.0)  # a resumed run adds its next part
+    cputime.add_cpu_time(run, 2.0, 3.0)  # a resumed run adds its next part
     total = json.loads((run / "cpu.json").read_text())
     assert total["invocations"] == 2 and total["cpu_s"] == pytest.approx(first["cpu_s"] + 2.0, abs=0.1)
-    assert experiments.cpu_seconds(run) == total["cpu_s"] and experiments.cpu_seconds(tmp_path) is None
+    assert cputime.cpu_seconds(run) == total["cpu_s"] and cputime.cpu_seconds(tmp_path) is None
 
 
 def test_a_killed_invocation_counts_its_cpu_time_up_to_its_last_poll(tmp_path, monkeypatch):
+    from jaxhrl.runs import cputime
     from jaxhrl.runs import grid as experiments
 
-    monkeypatch.setattr(experiments, "CPU_POLL_S", 0.2)
+    monkeypatch.setattr(cputime, "CPU_POLL_S", 0.2)
     busy = subprocess.Popen([sys.executable, "-c", "import time\nt = time.process_time()\n"
                              "while time.process_time() - t < 1.5: pass"])
-    status, usage = experiments._wait_polling_cpu(busy.pid, tmp_path, time.perf_counter())
-    polled = json.loads((tmp_path / experiments.CPU_SO_FAR).read_text())
+    status, usage = cputime.wait_polling_cpu(busy.pid, tmp_path, time.perf_counter())
+    polled = json.loads((tmp_path / cputime.CPU_SO_FAR).read_text())
     assert os.waitstatus_to_exitcode(status) == 0 and 0.5 < polled["cpu_s"] <= usage.ru_utime + usage.ru_stime + 0.05
     own = os.times()  # this process, and the children it has waited for (the busy one above)
     expected = own.user + own.system + own.children_user + own.children_system
-    assert experiments.process_cpu_seconds(os.getpid()) == pytest.approx(expected, abs=0.5)
+    assert cputime.process_cpu_seconds(os.getpid()) == pytest.approx(expected, abs=0.5)
 
     run = tmp_path / "run"  # as a killed invocation leaves it: its seconds so far, no cpu.json
     run.mkdir()
-    (run / experiments.CPU_SO_FAR).write_text(json.dumps({"cpu_s": 5.0, "wall_s": 6.0}))
+    (run / cputime.CPU_SO_FAR).write_text(json.dumps({"cpu_s": 5.0, "wall_s": 6.0}))
     experiments.execute(experiments.Job(run, "this", (), frames=None))
     total = json.loads((run / "cpu.json").read_text())
     assert total["invocations"] == 2 and total["killed"] == 1 and total["cpu_s"] > 5.0 and total["wall_s"] > 6.0
-    assert not (run / experiments.CPU_SO_FAR).exists()
+    assert not (run / cputime.CPU_SO_FAR).exists()
 
 
 def test_bootstrap_interval_of_the_mean_over_seeds():
-    from jaxhrl.benchmarks import figure4
+    from jaxhrl.benchmarks import statistics
 
-    assert figure4.bootstrap_ci95([0.4]) is None  # one seed: no spread to resample
-    assert figure4.seed_statistics([0.4]) == {"mean": 0.4, "ci95": None, "per_seed": [0.4]}
-    same = figure4.seed_statistics([0.3, 0.3, 0.3])
+    assert statistics.bootstrap_ci95([0.4]) is None  # one seed: no spread to resample
+    assert statistics.seed_statistics([0.4]) == {"mean": 0.4, "ci95": None, "per_seed": [0.4]}
+    same = statistics.seed_statistics([0.3, 0.3, 0.3])
     assert same["ci95"][0] == same["ci95"][1] == pytest.approx(0.3)  # identical seeds: zero width
-    spread = figure4.seed_statistics([0.1, 0.5, 0.9])
+    spread = statistics.seed_statistics([0.1, 0.5, 0.9])
     lo, hi = spread["ci95"]
     assert 0.1 <= lo < spread["mean"] < hi <= 0.9
-    assert figure4.seed_statistics([0.1, 0.5, 0.9]) == spread  # a fixed generator: it repeats
-    curves = figure4.seed_statistics([[0.0, 0.2, 0.6], [0.0, 0.4, 1.0]])  # seeds x points
+    assert statistics.seed_statistics([0.1, 0.5, 0.9]) == spread  # a fixed generator: it repeats
+    curves = statistics.seed_statistics([[0.0, 0.2, 0.6], [0.0, 0.4, 1.0]])  # seeds x points
     assert curves["mean"] == pytest.approx([0.0, 0.3, 0.8])
     (lo, hi), mean = curves["ci95"], curves["mean"]
     assert lo[0] == hi[0] == 0.0 and all(a <= m <= b for a, m, b in zip(lo, mean, hi))
 
 
 def test_frames_to_half_success_is_the_first_logged_point_that_reaches_it():
-    from jaxhrl.benchmarks import figure4
+    from jaxhrl.benchmarks import statistics
 
     frames = [0, 100, 200, 300]
-    assert figure4.frames_to_reach(frames, [0.1, 0.49, 0.5, 0.2]) == 200
-    assert figure4.frames_to_reach(frames, [0.6, 0.0, 0.0, 0.0]) == 0
-    assert figure4.frames_to_reach(frames, [0.1, 0.2, 0.3, 0.4]) is None
-    assert figure4.frames_to_reach_ci95([100, 200, 300]) is not None
-    assert figure4.frames_to_reach_ci95([100, None, 300]) is None  # a seed's frames unknown: no interval
-    assert figure4.frames_to_reach_ci95([100]) is None
+    assert statistics.frames_to_reach(frames, [0.1, 0.49, 0.5, 0.2]) == 200
+    assert statistics.frames_to_reach(frames, [0.6, 0.0, 0.0, 0.0]) == 0
+    assert statistics.frames_to_reach(frames, [0.1, 0.2, 0.3, 0.4]) is None
+    assert statistics.frames_to_reach_ci95([100, 200, 300]) is not None
+    assert statistics.frames_to_reach_ci95([100, None, 300]) is None  # a seed's frames unknown: no interval
+    assert statistics.frames_to_reach_ci95([100]) is None
 
 
 def test_every_method_is_a_valid_command_line_of_its_program():
-    from jaxhrl.benchmarks import figure4
+    from jaxhrl.benchmarks.figure4 import methods as figure4
     from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
     from jaxhrl.runs import cli
     from jaxhrl.skills.config import FlatTrainConfig
@@ -232,7 +235,7 @@ def test_every_method_is_a_valid_command_line_of_its_program():
 
 
 def test_a_summary_lists_the_levels_and_methods_in_one_order_whatever_the_command_ran():
-    from jaxhrl.benchmarks import figure4
+    from jaxhrl.benchmarks.figure4 import methods as figure4
 
     cfg = figure4.Figure4Config(levels=("BabyAI-GoToObj-v0", figure4.LEVELS[2]), methods=("bot-dqn", "dqn"),
                                 seeds=(4,)).resolved()
@@ -246,7 +249,7 @@ def test_a_summary_lists_the_levels_and_methods_in_one_order_whatever_the_comman
 
 
 def test_the_archive_is_on_by_default_off_with_quick_and_can_be_turned_off():
-    from jaxhrl.benchmarks import figure4
+    from jaxhrl.benchmarks.figure4 import methods as figure4
     from jaxhrl.runs import cli
 
     def resolve(*args):
