@@ -1,10 +1,12 @@
 """The BabyAI bot as a planner oracle: its current subgoal mapped to one of the 48 choices.
 
 At a decision state a *fresh* `BabyAIBot` is built that knows every cell it can reach (the
-planner sees the full grid too; see `bot_choice` for the details) and asked to `replan` once,
-under a wall-clock guard: its `replan` can loop forever on some GoToImpUnlock seeds. Its subgoal
-stack is then read from the top (what it does next) down, and the first subgoal that names a
-grammar object becomes the choice:
+planner sees the full grid too; see `bot_choice` for the details) and is given the parts of the
+mission still to do (`remaining_parts`: a mission of several parts, "X, then Y", "X after you
+Y", "X and Y", is followed by the level's own verifier, so a fresh bot does not restart from
+its first part), then asked to `replan` once, under a wall-clock guard: its `replan` can loop
+forever on some GoToImpUnlock seeds. Its subgoal stack is then read from the top (what it does
+next) down, and the first subgoal that names a grammar object becomes the choice:
 
 * go next to X, followed by Pickup   -> "pick up the X"
 * go next to door D, followed by Open -> "unlock the D door" if D is locked, else "open the D door"
@@ -23,7 +25,7 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
-from minigrid.envs.babyai.core.verifier import ObjDesc
+from minigrid.envs.babyai.core.verifier import AfterInstr, AndInstr, BeforeInstr, ObjDesc, OpenInstr
 from minigrid.utils import baby_ai_bot as bab
 
 from jaxhrl.env import envs, grammar
@@ -56,6 +58,14 @@ def _object_choice(skill: str, obj):
     return grammar.index(skill, obj.color, obj.type)
 
 
+def _on_the_way(bot, subgoal, door) -> bool:
+    """An Open the bot pushed for a closed door on its path (not one the mission asks for): the
+    skills open such doors on their way, so the choice is the goal below it."""
+    planned = getattr(bot, "planned", None)
+    return (planned is not None and not any(subgoal is s for s in planned) and door is not None
+            and door.type == "door" and not door.is_open and not door.is_locked)
+
+
 def choice_from_stack(bot) -> int | None:
     """Map the bot's subgoal stack (top = next) to a choice index, or None."""
     stack = bot.stack
@@ -63,7 +73,7 @@ def choice_from_stack(bot) -> int | None:
     for depth in range(len(stack) - 1, -1, -1):
         subgoal, below = stack[depth], stack[depth - 1] if depth else None
         if isinstance(subgoal, bab.OpenSubgoal):
-            choice = _door_choice(front)
+            choice = None if _on_the_way(bot, subgoal, front) else _door_choice(front)
         elif isinstance(subgoal, bab.PickupSubgoal):
             choice = _object_choice("pickup", front)
         elif isinstance(subgoal, bab.GoNextToSubgoal) and subgoal.reason != "Explore":
@@ -81,24 +91,87 @@ def choice_from_stack(bot) -> int | None:
     return None
 
 
+def remaining_parts(instrs) -> list:
+    """The action instructions of a mission still to do, in the order the bot takes them, read
+    from the progress flags its verifier keeps (minigrid's `SeqInstr.verify`): "A, then B" is
+    [A's rest, B] until A succeeds, then B's rest; "A after you B" the same with B first; "A and
+    B" the parts not yet achieved, A first. Any other instruction is one part."""
+    if isinstance(instrs, AndInstr):
+        return [part for part, done in ((instrs.instr_a, _flag(instrs, "a")), (instrs.instr_b, _flag(instrs, "b")))
+                if done != "success"]
+    if isinstance(instrs, (BeforeInstr, AfterInstr)):
+        first, first_done, then = ((instrs.instr_a, _flag(instrs, "a"), instrs.instr_b) if isinstance(instrs, BeforeInstr)
+                                   else (instrs.instr_b, _flag(instrs, "b"), instrs.instr_a))
+        # The second part is verified only once the first has succeeded: until then its flags
+        # say nothing, and all of it is still to do.
+        return remaining_parts(then) if first_done == "success" else remaining_parts(first) + _all_parts(then)
+    return [instrs]
+
+
+def _flag(instrs, part: str):
+    """A part's verifier flag (False, as `reset_verifier` sets it, before any verify)."""
+    return getattr(instrs, f"{part}_done", False)
+
+
+def _all_parts(instrs) -> list:
+    if isinstance(instrs, AndInstr):
+        return [instrs.instr_a, instrs.instr_b]
+    return [instrs]
+
+
+def mission_progress(env) -> bytes:
+    """What the verifier holds of a several-part mission's progress (empty for a one-part
+    mission): the oracle's answer depends on it, so its state key does too."""
+    flags = []
+
+    def walk(instrs):
+        if isinstance(instrs, (AndInstr, BeforeInstr, AfterInstr)):
+            flags.append(f"{_flag(instrs, 'a')}/{_flag(instrs, 'b')}")
+            walk(instrs.instr_a)
+            walk(instrs.instr_b)
+
+    walk(env.unwrapped.instrs)
+    return ";".join(flags).encode()
+
+
+def _named_doors(parts) -> list:
+    """The doors the mission's remaining "open" parts may mean."""
+    return [door for part in parts if isinstance(part, OpenInstr) for door in part.desc.obj_set]
+
+
+def make_oracle_bot(env):
+    """A bot knowing the reachable region, whose plan is the mission's remaining parts."""
+    env = env.unwrapped
+    bot = FastBabyAIBot(env)
+    bot.stack = []
+    for part in reversed(remaining_parts(env.instrs)):  # the stack's top is what comes next
+        bot._process_instr(part)
+    bot.planned = list(bot.stack)  # the mission's own subgoals (`_on_the_way` tells them apart)
+    bot.vis_mask[:] = known_region(env)
+    bot.doors_passable = True  # it plans through the closed doors the mission names
+    return bot
+
+
 def bot_choice(env, time_limit_s: float = BOT_TIME_LIMIT) -> int | None:
     """The oracle's choice for ``env``'s current state, or None (no mappable subgoal, bot error
     or timeout). The env is not stepped; the bot only reads it.
 
     The bot plans as if it had explored everything it can reach and as if every closed, unlocked
     door were open (they are opened for the call and closed again): the skills open such doors
-    on their way, and the bot then heads for its goal instead of exploring door by door. Rooms
-    behind locked doors stay unseen, so it plans key, unlock, then goal, as it does when playing.
+    on their way, and the bot then heads for its goal instead of exploring door by door. The
+    doors a remaining part of the mission asks to open stay as they are, so that part is not
+    done already. Rooms behind locked doors stay unseen, so it plans key, unlock, then goal, as
+    it does when playing.
     """
     env = env.unwrapped
-    closed = [cell for cell in env.grid.grid if cell is not None and cell.type == "door"
-              and not cell.is_open and not cell.is_locked]
+    named = _named_doors(remaining_parts(env.instrs))
+    closed = [cell for cell in env.grid.grid if cell is not None and cell.type == "door" and not cell.is_open
+              and not cell.is_locked and not any(cell is door for door in named)]
     try:
         with time_limit(time_limit_s):
             for door in closed:
                 door.is_open = True
-            bot = FastBabyAIBot(env)
-            bot.vis_mask[:] = known_region(env)
+            bot = make_oracle_bot(env)
             bot.replan()
             return choice_from_stack(bot)
     except BotTimeout:
@@ -127,8 +200,11 @@ def nearest_useful_door(env) -> int | None:
 
 
 def state_key(env) -> int:
-    """int64 key of what the oracle sees: the full grid (agent, carried object) and mission."""
-    digest = hashlib.blake2b(envs.full_grid(env).tobytes() + env.unwrapped.mission.encode(), digest_size=8)
+    """int64 key of what the oracle sees: the full grid (agent, carried object), the mission and
+    its progress (`mission_progress`, nothing for a one-part mission, so those keys are as
+    before)."""
+    seen = envs.full_grid(env).tobytes() + env.unwrapped.mission.encode() + mission_progress(env)
+    digest = hashlib.blake2b(seen, digest_size=8)
     return int(np.frombuffer(digest.digest(), np.int64)[0])
 
 
