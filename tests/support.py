@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-TINY = [
-    "--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--view", "7", "--log-interval", "256",
+TINY = [  # the paper's recipe (PPO on the egocentric view), the trainer's own defaults
+    "--recipe", "ppo-curriculum", "--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--view", "7", "--log-interval", "256",
     "--eval-episodes", "4", "--no-progress", "--ppo.num-envs", "8", "--ppo.num-steps", "16",
     "--ppo.recurrence", "8", "--ppo.minibatches", "2", "--ppo.epochs", "1", "--net.memory", "16",
     "--net.conv", "4", "8", "8", "--net.goal", "16",

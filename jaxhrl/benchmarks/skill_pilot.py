@@ -52,7 +52,8 @@ class PilotConfig:
 
 
 def train_command(cfg: PilotConfig, name: str) -> list[str]:
-    return [sys.executable, "-m", "jaxhrl.programs.skills", "--skill", cfg.skill, "--env", cfg.env,
+    return [sys.executable, "-m", "jaxhrl.programs.skills", "--recipe", "ppo-curriculum", "--skill", cfg.skill,
+            "--env", cfg.env,
             "--frames", "50000000", "--imitation.frames", "50000000", "--imitation.expert-start", "0.5",
             "--imitation.expert-end", "0.5", "--log-interval", str(cfg.log_interval), "--eval-episodes", "64",
             "--no-progress", "--run-dir", str(cfg.run_root / name), *CANDIDATES[name]]

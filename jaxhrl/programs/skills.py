@@ -1,10 +1,15 @@
-"""Train a skill policy with recurrent PPO (or A2C) on one BabyAI level or over its curriculum.
+"""Train a skill policy: by default the shipped whole-grid skill (skills/grid/), cloned from
+offline demonstrations of the shortest-route expert; ``--recipe ppo-curriculum`` trains the
+paper's recurrent PPO over the skill's curriculum on the egocentric view (the defaults listed
+below, which the default recipe overrides).
 
-Example: jaxhrl-skills --skill goto --env BabyAI-GoToObj-v0 --frames 300000 --run-dir runs/x
---recipe grid stands for the flags of the shipped whole-grid skills (jaxhrl/skills/recipes.py),
-e.g. jaxhrl-skills --recipe grid --skill pickup --run-dir runs/pickup; flags given after it win.
-Writes <run-dir>/metrics.jsonl, <run-dir>/tensorboard/ and orbax checkpoints in <run-dir>/checkpoints/.
-"""
+Examples:
+  jaxhrl-skills --skill pickup --run-dir runs/pickup            # the shipped recipe (jaxhrl/skills/recipes.py)
+  jaxhrl-skills --recipe ppo-curriculum --skill goto --run-dir runs/goto-ppo
+  jaxhrl-skills --recipe ppo-curriculum --skill goto --env BabyAI-GoToObj-v0 --frames 300000 --run-dir runs/x
+A recipe's flags come first, so flags given with it win; --resume applies no recipe unless one
+is named (the run's saved configuration wins). Writes <run-dir>/metrics.jsonl,
+<run-dir>/tensorboard/ and orbax checkpoints in <run-dir>/checkpoints/."""
 
 from __future__ import annotations
 

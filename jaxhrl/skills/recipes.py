@@ -1,8 +1,12 @@
 """Named training recipes of `train/skills.py`: the flags that reproduce a shipped skill.
 
 ``--recipe NAME`` stands for the recipe's flags for the run's ``--skill``, placed before the
-command's own flags (so any flag given on the command line wins). `expand` does the rewriting;
-the recipes are plain flag lists so that a run folder's config.json shows exactly what ran.
+command's own flags (so any flag given on the command line wins). Without ``--recipe`` a run
+follows `DEFAULT`, the recipe of the shipped whole-grid skills (skills/grid/); with ``--resume``
+no recipe is applied unless named (the run's saved configuration wins). ``--recipe
+ppo-curriculum`` adds no flags: the trainer's own defaults, the paper's recurrent PPO over the
+skill's curriculum on the 11x11 egocentric view. `expand` does the rewriting; the recipes are
+plain flag lists so that a run folder's config.json shows exactly what ran.
 """
 
 from __future__ import annotations
@@ -70,7 +74,28 @@ def _grid_more(skill: str) -> list[str]:
     ]
 
 
-RECIPES = {"grid": _grid, "grid-mix": _grid_mix, "grid-anneal": _grid_anneal, "grid-dagger": _grid_dagger,
+def _shipped(skill: str) -> list[str]:
+    """The configuration of the shipped whole-grid skills (skills/grid/S/config.json), run from
+    scratch: the skill's demonstration mixture (its far level and midway levels), 800k frames
+    from two processes, 2 epochs with the learning rate annealed to 0, the learned route planner
+    in the network (``--net.plan-steps 64``) and, for unlock, random pickups, drops and toggles
+    among the demonstrations' random actions. The shipped checkpoints are the last run of a chain
+    of warm-started runs with these flags (docs/skills.md)."""
+    hands = ["--imitation.demo-noise-actions", "6"] if skill == "unlock" else []
+    return _grid_mix(skill) + [
+        "--imitation.demo-frames", "800000", "--imitation.demo-workers", "2", "--imitation.demo-lr-decay",
+        "--imitation.frames", "800000", "--frames", "800000", "--net.plan-steps", "64", *hands,
+    ]
+
+
+def _ppo_curriculum(skill: str) -> list[str]:
+    """The paper's recipe: recurrent PPO over the skill's curriculum of JaxHRL levels on the
+    11x11 egocentric view, no imitation (the trainer's own defaults)."""
+    return []
+
+
+DEFAULT = "shipped"
+RECIPES = {"shipped": _shipped, "ppo-curriculum": _ppo_curriculum, "grid": _grid, "grid-mix": _grid_mix, "grid-anneal": _grid_anneal, "grid-dagger": _grid_dagger,
            "grid-more": _grid_more}
 
 
@@ -79,7 +104,9 @@ class RecipeError(ValueError):
 
 
 def expand(argv: list[str]) -> list[str]:
-    """``argv`` with ``--recipe NAME`` (or ``--recipe=NAME``) replaced by the recipe's flags."""
+    """``argv`` with ``--recipe NAME`` (or ``--recipe=NAME``) replaced by the recipe's flags; with
+    no ``--recipe``, `DEFAULT`'s flags first (none with ``--resume``, or without ``--skill``,
+    which the parser then asks for)."""
     argv = list(argv)
     for i, arg in enumerate(argv):
         if arg == "--recipe" or arg.startswith("--recipe="):
@@ -87,7 +114,9 @@ def expand(argv: list[str]) -> list[str]:
             rest = argv[:i] + argv[i + (1 if "=" in arg else 2):]
             break
     else:
-        return argv
+        if "--resume" in argv or "--skill" not in argv[:-1]:
+            return argv
+        name, rest = DEFAULT, argv
     if name not in RECIPES:
         raise RecipeError(f"--recipe must be one of {', '.join(RECIPES)}, got {name!r}")
     skill = next((rest[j + 1] for j, a in enumerate(rest[:-1]) if a == "--skill"), None)

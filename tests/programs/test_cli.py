@@ -45,7 +45,9 @@ BAD = [
     (["--skill", "jump", "--env", "BabyAI-GoToObj-v0"], "jump"),
     (["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--frames", "0"], "frames"),
     (["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--frames", "-5"], "frames"),
-    (["--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--net.plan-steps", "16"], "--net.arch grid"),
+    (["--recipe", "ppo-curriculum", "--skill", "goto", "--env", "BabyAI-GoToObj-v0", "--net.plan-steps", "16"],
+     "--net.arch grid"),
+    (["--recipe", "nope", "--skill", "goto"], "--recipe must be one of"),
 ]
 
 

@@ -15,10 +15,43 @@ def test_recipe_flags_come_first_so_the_command_line_wins():
     assert cfg.env == "JaxHRL-Pickup-3x3-N18-L1-Far-T128-v0" and cfg.frames == 1000
     assert cfg.imitation.demo_frames == 200_000 and cfg.imitation.frames == 200_000
     assert recipes.expand(["--recipe=grid", "--skill", "goto"])[:2] == ["--env", "JaxHRL-Goto-3x3-N18-L1-Far-T128-v0"]
-    assert recipes.expand(["--skill", "goto"]) == ["--skill", "goto"]
 
 
-@pytest.mark.parametrize("argv,message", [(["--recipe", "nope", "--skill", "goto"], "one of grid"),
+
+def test_without_a_recipe_a_run_is_the_shipped_skill_s_configuration():
+    """`train/skills.py --skill S` trains what skills/grid/S/config.json records, from scratch:
+    every option but the seed, the run folder, the progress bar and the warm start."""
+    import json
+
+    from support import ROOT
+
+    from jaxhrl.runs import config as run_config
+
+    def flat(tree, prefix=""):
+        for key, value in tree.items():
+            yield from flat(value, f"{prefix}{key}.") if isinstance(value, dict) else [(prefix + key, value)]
+
+    def options(cfg):
+        return dict(flat(json.loads(json.dumps(dataclasses.asdict(cfg), default=str))))
+
+    own = {"run_dir", "seed", "progress", "warm_start.run"}
+    for skill in ("goto", "open", "pickup", "unlock"):
+        cfg = options(cli.parse(SkillTrainConfig, recipes.expand(["--skill", skill, "--run-dir", "r"])))
+        shipped = options(run_config.load(SkillTrainConfig, ROOT / "skills" / "grid" / skill))
+        assert {k: v for k, v in cfg.items() if k not in own} == {k: v for k, v in shipped.items() if k not in own}
+
+
+def test_the_paper_s_recipe_is_the_trainer_s_own_defaults_and_resume_takes_no_recipe():
+    assert recipes.expand(["--recipe", "ppo-curriculum", "--skill", "goto"]) == ["--skill", "goto"]
+    cfg = cli.parse(SkillTrainConfig, recipes.expand(["--recipe", "ppo-curriculum", "--skill", "goto",
+                                                      "--run-dir", "r"]))
+    assert (cfg.obs, cfg.view, cfg.env, cfg.algo, cfg.imitation.frames) == ("view", 11, None, "ppo", 0)
+    assert recipes.expand(["--skill", "goto", "--run-dir", "r", "--resume"]) == [
+        "--skill", "goto", "--run-dir", "r", "--resume"]
+    assert recipes.expand(["--help"]) == ["--help"]
+
+
+@pytest.mark.parametrize("argv,message", [(["--recipe", "nope", "--skill", "goto"], "one of shipped"),
                                           (["--recipe", "grid"], "needs --skill")])
 def test_bad_recipes_are_usage_errors(argv, message):
     with pytest.raises(recipes.RecipeError, match=message):
