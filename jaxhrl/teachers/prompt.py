@@ -310,12 +310,18 @@ def _names(objs) -> str:
     return ", ".join(seen) if seen else "none"
 
 
-def _mission_object(env, objs) -> str | None:
-    """The mission's object, if it is among ``objs`` and no copy of it is reachable."""
-    words = grammar.normalise(env.mission).split()
+def _mission_object(env, objs, in_reach) -> str | None:
+    """The mission's object, if it is among ``objs`` and no copy of it is in reach (among the
+    objects ``in_reach``, or carried): a mission naming "a blue box" is then met by the copy at
+    hand, and the one behind a door is not the mission's."""
+    mission = grammar.normalise(env.mission)
+    words = mission.split()
+    at_hand = {_describe(o) for o in in_reach if o.type != "door"}
+    if env.carrying is not None:
+        at_hand.add(_describe(env.carrying))
     for o in objs:
         name = _describe(o)
-        if o.color in words and o.type in words and name in grammar.normalise(env.mission):
+        if o.color in words and o.type in words and name in mission and name not in at_hand:
             return name
     return None
 
@@ -350,7 +356,7 @@ def areas_text(env) -> str:
             known |= gained
             what = f"the locked {c.color} door" if c.type == "door" else f"the {_describe(c)} blocking a doorway"
             lines.append(f"Behind {what}: {_names(behind)}.")
-            target = _mission_object(env, behind)
+            target = _mission_object(env, behind, [c for *_, c in reached])
             if target:
                 lines.append(f"The {target} of the mission is behind {what}.")
     rest = [o for x, y, o in things if not known[x, y] and o.type != "door"]

@@ -179,3 +179,27 @@ def test_schemas_admit_exactly_the_48_goals():
     assert all(b["additionalProperties"] is False and b["required"] == ["goal", "skill"] for b in branches)
     assert prompt.FLAT_SCHEMA["properties"]["goal"]["enum"] == [c.text for c in grammar.CHOICES]
     assert list(prompt.FLAT_SCHEMA["properties"]) == ["goal", "skill"]  # goal first here too
+
+
+def test_areas_text_calls_an_object_the_missions_only_while_no_copy_is_in_reach():
+    from minigrid.core.world_object import Box
+
+    from jaxhrl.env.reachability import reachable_cells
+
+    env = make_env("BabyAI-GoToImpUnlock-v0")
+    for seed in range(50):
+        quiet_reset(env, seed)
+        u = env.unwrapped
+        text = prompt.areas_text(env)
+        behind = re.search(r"Behind the locked (\w+) door: (\w+) (ball|box|key)", text)
+        if behind and " ".join(behind.groups()[1:]) not in text.split("Reachable objects: ")[1].splitlines()[0]:
+            break  # an object behind the door with no copy in reach
+    door, color, kind = behind.groups()
+    u.mission = f"go to a {color} {kind}"
+    claim = f"The {color} {kind} of the mission is behind the locked {door} door."
+    assert claim in prompt.areas_text(env)
+    free = sorted(c for c in reachable_cells(env) if u.grid.get(*c) is None and c != tuple(u.agent_pos))
+    u.grid.set(*free[0], {"ball": Ball, "box": Box, "key": Key}[kind](color))  # a copy in reach
+    text = prompt.areas_text(env)
+    assert claim not in text and "of the mission" not in text
+    assert f"{color} {kind}" in text.split("Reachable objects: ")[1].splitlines()[0]
