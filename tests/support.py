@@ -60,3 +60,14 @@ def grid_images(t: int = 2, b: int = 2, canvas: int = 10):
         envs.quiet_reset(env, i)
         images.append(envs.grid_image(env, canvas))
     return np.stack(images).reshape(t, b, canvas, canvas, 3)
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not JSON")
+
+
+def last_line(stdout: str) -> dict:
+    """A program's last stdout line, parsed as strict JSON: NaN and Infinity are refused."""
+    import json
+
+    return json.loads(stdout.strip().splitlines()[-1], parse_constant=_no_constant)

@@ -8,7 +8,6 @@ Example: python train/eval_planner.py --run-dir runs/planner --episodes 200 --gi
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 
 from jaxhrl.runs import cli  # noqa: E402
@@ -56,8 +55,7 @@ def main(args=None) -> dict:
                          max_parallel=1, on_step=recorder, mask_achieved=train_cfg.mask_achieved)
         recorder.save(cfg.gif)
     line = {"env": env_id, "episodes": cfg.episodes, **result}
-    print(json.dumps(line))
-    return line
+    return cli.print_line(line)
 
 
 if __name__ == "__main__":

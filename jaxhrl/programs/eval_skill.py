@@ -6,7 +6,6 @@ Example: python train/eval_skill.py --run-dir runs/x --episodes 200
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 
 from jaxhrl.runs import cli  # noqa: E402
@@ -37,8 +36,7 @@ def main(args=None) -> dict:
     result = evaluate(act, params, env_id, cfg.episodes, train_cfg.net.memory, train_cfg.view, cfg.greedy,
                       obs=train_cfg.obs, bot_agreement=cfg.bot_agreement)
     line = {"env": env_id, "episodes": cfg.episodes, **result}
-    print(json.dumps(line))
-    return line
+    return cli.print_line(line)
 
 
 if __name__ == "__main__":

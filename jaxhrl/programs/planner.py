@@ -16,7 +16,7 @@ the replay beside each checkpoint in <run-dir>/replay/ and (teacher llm) the lab
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import pathlib
 import sqlite3
 import sys
@@ -31,6 +31,13 @@ LABEL_FILE = DB_NAME  # the LLM teacher's label cache in the run folder
 FIXED_DOC = """Evaluate a planner that needs no training on held-out episodes and print one JSON line:
 the BabyAI-bot oracle (the upper bound with these skills), the LLM asked at every decision, or a
 human. Example: jaxhrl-planner --planner bot --eval-episodes 200"""
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedPlannerArgs(FixedPlannerConfig):
+    progress: bool = True
+    """Show a progress bar of the episodes on stderr (bot and llm; the human planner's terminal
+    shows the states instead)."""
 
 
 def validate(cfg):
@@ -93,6 +100,7 @@ def check_skills(skills_dir) -> None:
 def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
     from jaxhrl.planner import evaluation
     from jaxhrl.skills.frozen import load_skills
+    from jaxhrl.teachers.backends import EndOfInput
     from jaxhrl.teachers.base import make_teacher
 
     skills = load_skills(cfg.skills_dir, cfg.skill_temperature)
@@ -106,16 +114,45 @@ def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
         choose = evaluation.teacher_planner(teacher)
         if cfg.planner == "llm":
             max_option_frames = cfg.query_interval
+    line = {"env": cfg.env, "episodes": cfg.eval_episodes, "planner": cfg.planner}
+    bar = EpisodeBar(cfg.eval_episodes, getattr(cfg, "progress", True) and cfg.planner != "human")
     try:
         result = evaluation.evaluate_planner(choose, cfg.env, cfg.eval_episodes, skills, max_option_frames,
-                                             cfg.gamma, max_parallel=1 if cfg.planner == "human" else 16)
+                                             cfg.gamma, max_parallel=1 if cfg.planner == "human" else 16,
+                                             on_step=bar)
+        line.update(result)
+    except EndOfInput:
+        # The person is done: the episode under way ends here, with no figures for it or the rest.
+        print(f"end of input: the human planner stopped in episode {bar.begun} of {cfg.eval_episodes}; "
+              "no evaluation figures", file=sys.stderr)
+        line.update(stopped="end of input", episodes_begun=bar.begun)
     finally:
+        bar.close()
         if teacher is not None:
             teacher.close()
-    line = {"env": cfg.env, "episodes": cfg.eval_episodes, "planner": cfg.planner, **result}
     if teacher is not None:
         line.update({k: v for k, v in teacher.stats().items() if k in TEACHER_FIGURES})
     return line
+
+
+class EpisodeBar:
+    """A progress bar of the episodes begun, fed by `evaluate_planner`'s ``on_step``."""
+
+    def __init__(self, episodes: int, show: bool):
+        import tqdm
+
+        self.episodes, self.begun = episodes, 1
+        self._bar = tqdm.tqdm(total=episodes, unit="episode", disable=not show, dynamic_ncols=True)
+
+    def __call__(self, runner) -> None:
+        begun = min(self.episodes, int(runner.vec.episodes.sum()))
+        if begun != self.begun:
+            self.begun = begun
+            self._bar.n = max(0, begun - len(runner.vec.episodes))  # those certainly finished
+            self._bar.refresh()
+
+    def close(self) -> None:
+        self._bar.close()
 
 
 TEACHER_FIGURES = ("teacher/labels", "teacher/invalid", "teacher/errors", "teacher/hit_rate",
@@ -140,7 +177,7 @@ def main(args=None) -> dict:
                                                        (i and args[i - 1] == "--planner"))]
         cfg = cli.parse(PlannerTrainConfig, args, description=__doc__)
     else:
-        cfg = cli.parse(FixedPlannerConfig, args, description=FIXED_DOC)
+        cfg = cli.parse(FixedPlannerArgs, args, description=FIXED_DOC)
     try:
         cfg = validate(cfg)
     except cli.UsageError as err:
@@ -157,8 +194,7 @@ def main(args=None) -> dict:
         cli.fail(f"{cfg.run_dir / label_file} is damaged ({err}); move it aside to start a new label cache")
     except ForeignLabels as err:
         cli.fail(str(err))
-    print(json.dumps(line))
-    return line
+    return cli.print_line(line)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ The shipped folder loads like its run (`load_skills`, `train/eval_skill.py`, `--
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import shutil
 
@@ -54,8 +53,7 @@ def main(args=None) -> dict:
     tmp.rename(dest)
     size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
     line = {"run_dir": str(source), "dest": str(cfg.dest), "step": step, "bytes": size}
-    print(json.dumps(line))
-    return line
+    return cli.print_line(line)
 
 
 if __name__ == "__main__":

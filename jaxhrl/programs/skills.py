@@ -14,7 +14,6 @@ is named (the run's saved configuration wins). Writes <run-dir>/metrics.jsonl,
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 
 from jaxhrl.env import envs, levels
@@ -98,8 +97,7 @@ def run(cfg: PolicyTrainConfig) -> dict:
     from jaxhrl.skills.training import train  # imports JAX: after validation, so errors are fast
 
     last = cli.run_trainer(train, cfg)
-    print(json.dumps(last))
-    return last
+    return cli.print_line(last)
 
 
 def main(args=None) -> dict:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
+import math
 import pathlib
 import re
 import shutil
@@ -23,6 +25,25 @@ class UsageError(Exception):
 def fail(message: str):
     print(f"error: {message}", file=sys.stderr)
     raise SystemExit(2)
+
+
+def strict(value):
+    """``value`` with every NaN or infinite float (nested in dicts and lists too) made None:
+    what JSON can hold (`json.dumps` would write NaN, which other readers reject)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict(v) for v in value]
+    return value
+
+
+def print_line(line: dict) -> dict:
+    """Print a program's last line, strict JSON; returns what was printed."""
+    line = strict(line)
+    print(json.dumps(line, allow_nan=False))
+    return line
 
 
 def parse(cls, args=None, description=None):

@@ -169,11 +169,18 @@ class OpenAIBackend:
         self._client.close()
 
 
+class EndOfInput(BaseException):
+    """The person's input ended: the human planner stops. Not an Exception, so the teacher's
+    retry loop (which counts and retries every Exception) does not turn it into a missing label
+    and let the episode go on choosing by itself."""
+
+
 class HumanBackend:
     """A person plans: prints the state, optionally saves a picture of it, reads a goal.
 
     Accepted: a goal text ("pick up the red key", case and punctuation free), a choice number
-    0..47, or a JSON answer; anything else is refused with the reason and asked again."""
+    0..47, or a JSON answer, naming an object or door on the grid; anything else is refused with
+    the reason and asked again. End of input raises `EndOfInput`."""
 
     name = "human"
     unbounded = True  # the label cache sets no deadline on a person
@@ -182,9 +189,12 @@ class HumanBackend:
         self.render_dir = render_dir
         self._in, self._out = stdin or sys.stdin, stdout or sys.stdout
         self._shown = 0
+        self._present: list[int] | None = None  # the goals of the state shown last (None: any)
 
     def show(self, env) -> None:
-        """Save an RGB picture of the env next to the text (render_dir set), before `complete`."""
+        """Note which goals name something on the grid and, with render_dir set, save an RGB
+        picture of the env next to the text; called before `complete`."""
+        self._present = prompt.present_choices(env)
         if self.render_dir is None:
             return
         from PIL import Image
@@ -202,11 +212,17 @@ class HumanBackend:
             print("Goal (text or 0-47)? ", end="", file=self._out, flush=True)
             line = self._in.readline()
             if not line:
-                raise BackendError("end of input")
+                print("", file=self._out)
+                raise EndOfInput
             index = self.read_goal(line)
-            if index is not None:
+            if index is None:
+                print("not one of the 48 goals, e.g. 'go to the red ball', 'open the blue door'", file=self._out)
+            elif self._present is not None and index not in self._present:
+                choice = grammar.CHOICES[index]
+                what = f"{choice.color} door" if choice.type == "door" else f"{choice.color} {choice.type}"
+                print(f"there is no {what} on the grid: no skill can {choice.text}", file=self._out)
+            else:
                 return Completion(prompt.answer_text(index), -1, time.monotonic() - start)
-            print("not one of the 48 goals, e.g. 'go to the red ball', 'open the blue door'", file=self._out)
 
     @staticmethod
     def read_goal(line: str) -> int | None:

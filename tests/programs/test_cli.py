@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from support import TINY, run
+from support import TINY, last_line, run
 
 
 @pytest.mark.slow
@@ -30,12 +30,12 @@ def test_tiny_training_run_writes_metrics_checkpoints_and_resumes(tmp_path):
 
     out = run("skills.py", *TINY, "--frames", "768", "--run-dir", str(run_dir), "--resume")  # finished: no-op
     assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout.strip().splitlines()[-1])["frames"] == 768
+    assert last_line(out.stdout)["frames"] == 768
     assert len((run_dir / "metrics.jsonl").read_text().splitlines()) == 3
 
     out = run("eval_skill.py", "--run-dir", str(run_dir), "--episodes", "5")
     assert out.returncode == 0, out.stderr
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result = last_line(out.stdout)
     assert result["env"] == "BabyAI-GoToObj-v0" and result["episodes"] == 5
     assert set(result) >= {"success_rate", "return_mean"}
 

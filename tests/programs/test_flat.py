@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from minigrid.wrappers import FullyObsWrapper
-from support import CACHE, ROOT
+from support import CACHE, ROOT, last_line
 
 from jaxhrl.env import envs
 from jaxhrl.env.vecenv import VecEnv
@@ -50,7 +50,7 @@ def test_tiny_flat_run_and_bad_input(tmp_path):
             "--net.memory", "16", "--net.conv", "4", "8", "8", "--net.goal", "16", "--run-dir", str(run_dir)]
     out = subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
-    line = json.loads(out.stdout.strip().splitlines()[-1])
+    line = last_line(out.stdout)
     for key in ("frames", "fps", "eval/success_rate", "eval/return_mean"):
         assert key in line, key
     saved = json.loads((run_dir / "config.json").read_text())

@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from support import last_line
 from support import run as cli_run
 
 TINY = [
@@ -49,7 +50,7 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
     out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "3", "--gif", str(gif),
               "--oracle-agreement")
     assert out.returncode == 0, out.stderr
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result = last_line(out.stdout)
     assert result["env"] == "BabyAI-GoToObj-v0" and result["episodes"] == 3
     assert 0.0 <= result["success_rate"] <= 1.0 and "return_mean" in result
     assert 0.0 <= result["oracle_agreement"] <= result["oracle_skill_agreement"] <= 1.0
@@ -66,7 +67,7 @@ def test_bot_planner_prints_the_evaluation_line_on_any_grid(env_id, episodes, ca
     from jaxhrl.programs import planner
 
     line = planner.main(["--planner", "bot", "--env", env_id, "--eval-episodes", str(episodes)])
-    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    printed = last_line(capsys.readouterr().out)
     assert printed == line and line["env"] == env_id and line["episodes"] == episodes
     assert 0.0 <= line["success_rate"] <= 1.0 and line["options_mean"] >= 1
 

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from support import CACHE, ROOT
+from support import CACHE, ROOT, last_line
 from support import TINY as SKILL_TINY
 
 INTERVAL = 256
@@ -130,7 +130,7 @@ def check_finished_run_is_not_trained_again(script, args, run_dir):
     proc = subprocess.run([sys.executable, str(ROOT / "train" / script), *args, "--run-dir", str(run_dir),
                            "--resume"], capture_output=True, text=True, env=ENV, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert json.loads(proc.stdout.strip().splitlines()[-1]) == json.loads(before.splitlines()[-1])
+    assert last_line(proc.stdout) == json.loads(before.splitlines()[-1])
     assert [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()] == \
         [json.loads(ln) for ln in before.splitlines()]
     assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == steps

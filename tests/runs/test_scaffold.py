@@ -61,7 +61,7 @@ def test_a_resume_without_a_checkpoint_drops_the_lines_a_cut_run_left(tmp_path):
 
 @pytest.mark.slow
 def test_planner_checkpoints_every_interval_of_warm_up_and_never_trains_a_finished_run_again(tmp_path):
-    from support import run
+    from support import last_line, run
 
     args = ["--env", "BabyAI-GoToObj-v0", "--num-envs", "4", "--log-interval", "256", "--eval-episodes", "1",
             "--no-progress", "--teacher", "none", "--dqn.warmup", "100000", "--dqn.buffer-size", "100000",
@@ -76,6 +76,6 @@ def test_planner_checkpoints_every_interval_of_warm_up_and_never_trains_a_finish
     before = (tmp_path / "metrics.jsonl").read_text()
     again = run("planner.py", *args, "--resume")
     assert again.returncode == 0, again.stderr[-3000:]
-    assert json.loads(again.stdout.strip().splitlines()[-1]) == lines[-1]
+    assert last_line(again.stdout) == lines[-1]
     assert (tmp_path / "metrics.jsonl").read_text() == before
     assert sorted(int(p.name) for p in (tmp_path / "checkpoints").iterdir()) == [256, 512]

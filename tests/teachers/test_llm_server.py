@@ -20,7 +20,7 @@ from support import ROOT
 from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
 from jaxhrl.teachers import prompt
-from jaxhrl.teachers.backends import BackendError, BackendTimeout, OpenAIBackend, RateLimited
+from jaxhrl.teachers.backends import BackendError, BackendTimeout, EndOfInput, OpenAIBackend, RateLimited
 from jaxhrl.teachers.cache import LLMConfig, LLMTeacher, make_llm_teacher, stats_of
 from jaxhrl.teachers.server import local_llama_server
 
@@ -347,8 +347,29 @@ def test_human_backend_re_asks_until_a_valid_goal(tmp_path):
     assert out.getvalue().count("not one of the 48 goals") == 2 and prompt.state_text(env) in out.getvalue()
     assert (tmp_path / "pictures" / "state-00000.png").stat().st_size > 100
     assert HumanBackend.read_goal("17") == 17 and HumanBackend.read_goal('{"goal": "open the red door"}') == 18
-    assert teacher.ask(level_states("BabyAI-GoToObj-v0", [1])[0]) is None  # end of input: no label
-    assert stats_of(teacher)["errors"] == 1
+    with pytest.raises(EndOfInput):  # end of input stops the planner, not counted as a failed label
+        teacher.ask(level_states("BabyAI-GoToObj-v0", [1])[0])
+    assert stats_of(teacher)["errors"] == 0
+    teacher.close()
+
+
+def test_human_backend_says_why_a_goal_naming_nothing_on_the_grid_is_refused(tmp_path):
+    import io
+
+    from jaxhrl.teachers.backends import HumanBackend
+
+    env = level_states("BabyAI-GoToObj-v0", [0])[0]
+    present = prompt.present_choices(env)
+    absent = next(i for i in range(grammar.NUM_CHOICES) if i not in present and grammar.CHOICES[i].skill == "goto")
+    goal = grammar.parse(env.mission.replace(" a ", " the "))
+    out = io.StringIO()
+    backend = HumanBackend(stdin=io.StringIO(f"{grammar.CHOICES[absent].text}\n{goal}\n"), stdout=out)
+    teacher = LLMTeacher(backend, str(tmp_path / "labels.sqlite"), LLMConfig(state="rooms", retries=0))
+    assert teacher.ask(env) == goal
+    c = grammar.CHOICES[absent]
+    assert f"there is no {c.color} {c.type} on the grid" in out.getvalue()
+    assert out.getvalue().count(prompt.state_text(env, False)) <= 1 and out.getvalue().count("Goal (") == 2
+    assert stats_of(teacher)["absent"] == 0  # refused before it became a label
     teacher.close()
 
 
