@@ -177,6 +177,7 @@ class GridEncoder(nn.Module):
     """
 
     cfg: NetworkConfig
+    acting: bool = False  # forward only (`route_planner.relax_until_converged`)
 
     @nn.compact
     def __call__(self, image, goal):
@@ -205,7 +206,7 @@ class GridEncoder(nn.Module):
         if not self.cfg.plan_steps:
             return features, None
         offsets = jnp.asarray(window_offsets(self.cfg.plan_radius))[direction]
-        planner = RoutePlanner(self.cfg.plan_channels, self.cfg.plan_steps, self.cfg.plan_grad_steps)
+        planner = RoutePlanner(self.cfg.plan_channels, self.cfg.plan_steps, self.cfg.plan_grad_steps, self.acting)
         return features, planner(cells, jnp.stack([x, y], -1), offsets)
 
 
@@ -343,17 +344,23 @@ class ActorCritic(nn.Module):
     """
 
     cfg: NetworkConfig = NetworkConfig()
+    acting: bool = False
+    """Forward passes only (the frozen skills): the same outputs, computed without what only a
+    gradient needs (`route_planner.relax_until_converged`)."""
 
     @nn.compact
-    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset):
+    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset, goal=None):
+        """``goal`` [T, B, G]: the goals' encodings, already computed (`encode_goals`), instead
+        of running the goal encoder over the table (the same numbers: it is what runs here)."""
         t, b = image.shape[:2]
-        goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
+        if goal is None:
+            goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
         frames = image.reshape(t * b, *image.shape[2:])
         plan = None
         if self.cfg.arch == "bow_film":
             features = BowFilmEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
         elif self.cfg.arch == "grid":
-            features, plan = GridEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
+            features, plan = GridEncoder(self.cfg, self.acting)(frames, goal.reshape(t * b, -1))
         else:
             features = ImageEncoder(self.cfg)(frames, goal.reshape(t * b, -1) if self.cfg.film else None)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan
@@ -374,3 +381,8 @@ class ActorCritic(nn.Module):
         logits = nn.Dense(NUM_ACTIONS, name="actor_out")(nn.tanh(nn.Dense(self.cfg.head, name="actor")(x)))
         value = nn.Dense(1, name="critic_out")(nn.tanh(nn.Dense(self.cfg.head, name="critic")(x)))
         return carry, logits, value[..., 0]
+
+
+def encode_goals(cfg: NetworkConfig, params, goal_tokens, goal_mask):
+    """The goal encoder of an `ActorCritic`'s ``params`` over a goal table [U, L]: [U, G]."""
+    return GoalEncoder(cfg).apply({"params": params["params"]["GoalEncoder_0"]}, goal_tokens, goal_mask)

@@ -73,9 +73,14 @@ class GroundedHead(nn.Module):
     @nn.compact
     def __call__(self, x, features, grid):
         kinds, colors, skills = (jnp.asarray(a) for a in _choice_table())
-        match = ((grid[..., 0:1] == kinds) & (grid[..., 1:2] == colors)).astype(x.dtype)  # [B, W, H, 48]
-        count = match.sum(axis=(1, 2))  # [B, 48]
-        pooled = jnp.einsum("bwhk,bwhc->bkc", match, x) / jnp.maximum(count, 1.0)[..., None]
+        # The 48 choices name 24 distinct things (e.g. "go to" and "pick up the red ball" the same
+        # ball): the cells are matched and pooled once per thing (the pooling product is most
+        # of the head's cost, forward and backward) and the results repeated per choice.
+        things, thing_of_choice = np.unique(np.stack(_choice_table()[:2], -1), axis=0, return_inverse=True)
+        thing_of_choice = thing_of_choice.reshape(-1)
+        match = ((grid[..., 0:1] == things[:, 0]) & (grid[..., 1:2] == things[:, 1])).astype(x.dtype)  # [B, W, H, 24]
+        count = match.sum(axis=(1, 2))[:, thing_of_choice]  # [B, 48]
+        pooled = jnp.einsum("bwhk,bwhc->bkc", match, x)[:, thing_of_choice] / jnp.maximum(count, 1.0)[..., None]
         carried = (grid[..., 4:5] == kinds) & (grid[..., 5:6] == colors)  # only the agent's cell is non-zero
         key = (grid[..., 4:5] == OBJECT_TO_IDX["key"]) & (grid[..., 5:6] == colors)
         extra = jnp.stack([count > 0, carried.any(axis=(1, 2)), key.any(axis=(1, 2))], -1).astype(x.dtype)

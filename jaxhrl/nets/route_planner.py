@@ -29,6 +29,14 @@ import jax.numpy as jnp
 OUTSIDE = 1e4  # distance beyond the grid's edge (the canvas is walled anyway)
 
 
+def _relax_step(dist, end, enter):
+    """One min-plus relaxation of [B, W, H, C] distances."""
+    padded = jnp.pad(dist, ((0, 0), (1, 1), (1, 1), (0, 0)), constant_values=OUTSIDE)
+    nearest = jnp.minimum(jnp.minimum(padded[:, :-2, 1:-1], padded[:, 2:, 1:-1]),
+                          jnp.minimum(padded[:, 1:-1, :-2], padded[:, 1:-1, 2:]))
+    return jnp.minimum(end, enter + nearest)
+
+
 def relax(end, enter, steps: int, grad_steps: int | None = None):
     """[B, W, H, C] costs -> [B, W, H, C] distances after ``steps`` min-plus relaxations over the
     four neighbours (a cell ``steps`` or more cells from every low ``end`` keeps its ``end``).
@@ -40,10 +48,7 @@ def relax(end, enter, steps: int, grad_steps: int | None = None):
     None: through all of them."""
 
     def step(_, dist, end=end, enter=enter):
-        padded = jnp.pad(dist, ((0, 0), (1, 1), (1, 1), (0, 0)), constant_values=OUTSIDE)
-        nearest = jnp.minimum(jnp.minimum(padded[:, :-2, 1:-1], padded[:, 2:, 1:-1]),
-                              jnp.minimum(padded[:, 1:-1, :-2], padded[:, 1:-1, 2:]))
-        return jnp.minimum(end, enter + nearest)
+        return _relax_step(dist, end, enter)
 
     held = 0 if grad_steps is None else max(steps - grad_steps, 0)
     dist = end
@@ -53,20 +58,62 @@ def relax(end, enter, steps: int, grad_steps: int | None = None):
     return jax.lax.fori_loop(0, steps - held, step, dist)
 
 
-def egocentric_readout(dist, agent_xy, offsets):
+SETTLE_CHECK = 8  # relaxations between two checks for a settled map (a divisor of the steps)
+
+
+def relax_until_converged(end, enter, steps: int):
+    """`relax`'s forward value, bit for bit, in fewer steps (no gradient; for acting).
+
+    A relaxation that leaves every distance unchanged has reached the map's fixed point, and
+    every later one would leave it unchanged too, so stopping there gives exactly the distances
+    of all ``steps`` (each step's additions and minima are the same floating-point operations).
+    On the shipped skills' levels the maps settle after 30-47 steps of the 64. The check runs
+    after every `SETTLE_CHECK` steps (a loop iteration costs about as much as a few steps on
+    XLA:CPU). The distances are laid out [W, H, B * C] inside the loop: the neighbours' shifts
+    then move whole rows and the minima run over long contiguous vectors."""
+    b, w, h, c = end.shape
+    to_rows = lambda x: jnp.transpose(x, (1, 2, 0, 3)).reshape(w, h, b * c)  # noqa: E731
+    end_r, enter_r = to_rows(end), to_rows(enter)
+    chunk = SETTLE_CHECK if steps % SETTLE_CHECK == 0 else 1
+
+    def step(dist):
+        padded = jnp.pad(dist, ((1, 1), (1, 1), (0, 0)), constant_values=OUTSIDE)
+        nearest = jnp.minimum(jnp.minimum(padded[:-2, 1:-1], padded[2:, 1:-1]),
+                              jnp.minimum(padded[1:-1, :-2], padded[1:-1, 2:]))
+        return jnp.minimum(end_r, enter_r + nearest)
+
+    def body(state):
+        k, dist, _ = state
+        for _ in range(chunk - 1):
+            dist = step(dist)
+        new = step(dist)
+        return k + chunk, new, jnp.any(new != dist)
+
+    _, dist, _ = jax.lax.while_loop(lambda state: (state[0] < steps) & state[2], body, (0, end_r, True))
+    return jnp.transpose(dist.reshape(w, h, b, c), (2, 0, 1, 3))
+
+
+def egocentric_readout(dist, agent_xy, offsets, acting: bool = False):
     """Distances [B, W, H, C] read at the egocentric window cells ``agent_xy`` [B, 2] +
     ``offsets`` [B, S, S, 2] (heading-rotated, `actor_critic.window_offsets`), minus the distance
     at the agent's own cell: [B, S, S, C], 0 beyond the grid. A one-hot matrix product rather
-    than a gather, so that its gradient is a product too (a gather's is slow on XLA:CPU)."""
+    than a gather, so that its gradient is a product too (a gather's is slow on XLA:CPU).
+    ``acting``: a gather after all (no gradient is needed; the product's one non-zero term is
+    the gathered value itself, so the two agree exactly), at a third of the cost."""
     b, w, h, c = dist.shape
     xs = agent_xy[:, 0, None, None] + offsets[..., 0]
     ys = agent_xy[:, 1, None, None] + offsets[..., 1]
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
     cells = jnp.where(inside, xs * h + ys, -1).reshape(b, -1)  # -1: a zero row of the one-hot
-    pick = jax.nn.one_hot(cells, w * h, dtype=dist.dtype)  # [B, S*S, W*H]
     flat = dist.reshape(b, w * h, c)
     own = flat[jnp.arange(b), agent_xy[:, 0] * h + agent_xy[:, 1]]  # [B, C]
-    window = jnp.einsum("bkn,bnc->bkc", pick, flat) - own[:, None] * inside.reshape(b, -1, 1)
+    if acting:
+        picked = jnp.take_along_axis(flat, jnp.maximum(cells, 0)[..., None], axis=1)
+        picked = jnp.where(inside.reshape(b, -1, 1), picked, 0.0)
+    else:
+        pick = jax.nn.one_hot(cells, w * h, dtype=dist.dtype)  # [B, S*S, W*H]
+        picked = jnp.einsum("bkn,bnc->bkc", pick, flat)
+    window = picked - own[:, None] * inside.reshape(b, -1, 1)
     return window.reshape(*offsets.shape[:3], c)
 
 
@@ -76,6 +123,7 @@ class RoutePlanner(nn.Module):
     channels: int
     steps: int
     grad_steps: int | None = None
+    acting: bool = False  # no gradient needed: stop the relaxation once the map has settled
 
     @nn.compact
     def __call__(self, cells, agent_xy, offsets):
@@ -89,7 +137,8 @@ class RoutePlanner(nn.Module):
                                        bias_init=nn.initializers.constant(3.0), name="end")(cells))
         enter = jax.nn.softplus(nn.Dense(self.channels, bias_init=nn.initializers.constant(-4.0),
                                          name="enter")(cells)) + 0.1
-        dist = relax(end, enter, self.steps, self.grad_steps)
-        window = egocentric_readout(dist, agent_xy, offsets)
+        dist = (relax_until_converged(end, enter, self.steps) if self.acting
+                else relax(end, enter, self.steps, self.grad_steps))
+        window = egocentric_readout(dist, agent_xy, offsets, self.acting)
         # tanh: what matters is which neighbour is nearer, not by how much a wall is.
         return jnp.tanh(window).reshape(cells.shape[0], -1)

@@ -26,8 +26,9 @@ class PlannerTrainConfig:
     the label cache llm_labels.sqlite."""
     env: str = "BabyAI-GoToImpUnlock-v0"
     """Level (any BabyAI level, any grid size)."""
-    teacher: Literal["llm", "bot", "none"] = "llm"
-    """Who labels planner states for the agreement bonus: the LLM, the BabyAI-bot oracle, nobody."""
+    teacher: Literal["llm", "bot", "mission", "none"] = "llm"
+    """Who labels planner states: the LLM, the BabyAI-bot oracle, the mission's own goal in every
+    state (a consistently wrong teacher, as the embedded LLM is, at no LLM cost), nobody."""
     frames: int = 200_000
     """Environment frames to train for (every frame a skill executes counts)."""
     seed: int = 1

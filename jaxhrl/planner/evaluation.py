@@ -81,26 +81,37 @@ def _oracle_agreement(runner, idx, choices) -> list[tuple[bool, bool]]:
     return out
 
 
-def decision_inputs(runner, mask_absent: bool = True):
-    """(grid, tokens, mask, valid): a planner network's inputs for every env of ``runner`` (all
-    envs: one shape, one compile)."""
-    obs = runner.observations(np.arange(runner.vec.num_envs))
+def decision_inputs(runner, mask_absent: bool = True, idx=None):
+    """(grid, tokens, mask, valid): a planner network's inputs for the envs ``idx`` of ``runner``
+    (None: all of them)."""
+    obs = runner.observations(np.arange(runner.vec.num_envs) if idx is None else idx)
     tokens, mask = vocab.trim(obs.tokens, obs.mask)
     return obs.grid, tokens, mask, obs.valid if mask_absent else np.ones_like(obs.valid)
 
 
-def greedy_choices(runner, q_values, params, mask_absent: bool = True, inputs=None):
-    """([N] greedy choices, [N, 48] valid choices) for every env of ``runner``; ``inputs``:
-    its `decision_inputs`, when already made."""
-    inputs = decision_inputs(runner, mask_absent) if inputs is None else inputs
-    return np.asarray(q_values(params, *inputs)).argmax(-1), inputs[3]
+def decision_rows(idx) -> np.ndarray:
+    """The envs ``idx`` padded (by repeating the first) to a power of two of at least 2 rows, so
+    that the Q network compiles for a handful of batch sizes. Each row's Q-values do not depend
+    on the other rows of a batch of two or more (a single row takes a matrix-vector kernel of
+    its own, whose sums round differently), so padded choices are exactly the whole batch's."""
+    idx = np.asarray(idx)
+    size = max(2, 1 << (len(idx) - 1).bit_length())
+    return np.concatenate([idx, np.full(size - len(idx), idx[0])])
+
+
+def greedy_choices(runner, q_values, params, mask_absent: bool = True, idx=None):
+    """([n] greedy choices, [n, 48] valid choices) for the envs ``idx`` of ``runner`` (None: all)."""
+    n = runner.vec.num_envs if idx is None else len(idx)
+    rows = decision_rows(np.arange(runner.vec.num_envs) if idx is None else idx)
+    grid, tokens, mask, valid = decision_inputs(runner, mask_absent, rows)
+    return np.asarray(q_values(params, grid, tokens, mask, valid)).argmax(-1)[:n], valid[:n]
 
 
 def greedy_dqn(q_values, params, mask_absent: bool = True):
     """The DQN planner's greedy ``choose``."""
 
     def choose(runner, idx):
-        return greedy_choices(runner, q_values, params, mask_absent)[0][idx]
+        return greedy_choices(runner, q_values, params, mask_absent, idx)[0]
 
     return choose
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxhrl.env import envs, grammar, verifiers
 from jaxhrl.env.vecenv import VecEnv
+from jaxhrl.planner.timing import Stopwatch
 from jaxhrl.planner.transitions import OptionEnd, PlannerObs, stack
 from jaxhrl.skills.frozen import SkillSet
 
@@ -61,8 +62,9 @@ class OptionRunner:
 
     def __init__(self, vec: VecEnv, skills: SkillSet, skill_params, max_option_frames: int,
                  gamma: float, key, greedy_skills: bool = False, end_on_done: bool = False,
-                 mask_achieved: bool = False):
+                 mask_achieved: bool = False, stopwatch=None):
         self.vec, self.skills, self.skill_params = vec, skills, skill_params
+        self.stopwatch = Stopwatch() if stopwatch is None else stopwatch
         self.mask_achieved = mask_achieved
         self.max_option_frames, self.gamma, self.key = max_option_frames, gamma, key
         self.greedy = jnp.asarray(greedy_skills)
@@ -104,10 +106,16 @@ class OptionRunner:
         """One primitive frame in every env (all must have a choice); the options that ended."""
         assert (self.choice >= 0).all(), "every env needs a choice before stepping"
         self.last_choice = self.choice.copy()  # what each env ran this frame (for GIF captions)
-        action, self.carry, self.key = self.skills.act(
-            self.skill_params, self.carry, self.skill_obs.image, self.choice, self.reset, self.key, self.greedy)
-        action = np.asarray(action)
-        step = self.vec.step(action)
+        with self.stopwatch.part("skill_act"):
+            action, self.carry, self.key = self.skills.act(
+                self.skill_params, self.carry, self.skill_obs.image, self.choice, self.reset, self.key, self.greedy)
+            action = np.asarray(action)
+        with self.stopwatch.part("env_step"):
+            step = self.vec.step(action)
+        with self.stopwatch.part("option_ends"):
+            return self._option_ends(step, action)
+
+    def _option_ends(self, step, action) -> list[OptionEnd]:
         self.skill_obs = step.obs
         self.reset[:] = False
         self.reward += self.scale * step.reward

@@ -26,6 +26,7 @@ from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.planner.replay import NStep, ReplayBuffer
+from jaxhrl.planner.timing import Stopwatch
 from jaxhrl.runs import config as run_config
 from jaxhrl.runs.checkpoint import Checkpointer
 from jaxhrl.runs.scaffold import Run
@@ -174,8 +175,10 @@ def train(cfg: PlannerTrainConfig) -> dict:
 
     vec = VecEnv(cfg.env, cfg.num_envs, lambda i, e: envs.train_seed(cfg.seed, i, e), skills.view,
                  episodes=host["episodes"], keep_final_grids=True, obs=skills.obs)
+    clock = Stopwatch()
     runner = OptionRunner(vec, skills, skills.params, cfg.max_option_frames, cfg.gamma,
-                          jax.random.fold_in(jax.random.key(cfg.seed + 1), frames), mask_achieved=cfg.mask_achieved)
+                          jax.random.fold_in(jax.random.key(cfg.seed + 1), frames), mask_achieved=cfg.mask_achieved,
+                          stopwatch=clock)
     teaching = _Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
     env_frames = np.zeros(cfg.num_envs, np.int64)
@@ -193,14 +196,18 @@ def train(cfg: PlannerTrainConfig) -> dict:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
             idx = runner.pending()
             if len(idx):
-                runner.set_choices(idx, _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent,
-                                                advisor))
-                teaching.offer(runner, idx, env_frames, teacher_heard(cfg, frames))
-            teaching.bound_lag(env_frames)
+                with clock.part("planner_act"):
+                    choices = _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent, advisor)
+                runner.set_choices(idx, choices)
+                with clock.part("teacher"):
+                    teaching.offer(runner, idx, env_frames, teacher_heard(cfg, frames))
+            with clock.part("teacher"):
+                teaching.bound_lag(env_frames)
             future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus, advisor) if work else None
             ends = runner.step()
             if future is not None:
-                state, metrics = future.result()
+                with clock.part("update_wait"):
+                    state, metrics = future.result()
                 window["losses"] += metrics
                 work = []
             frames += cfg.num_envs
@@ -213,23 +220,30 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 if end.terminated or end.truncated:
                     window["returns"].append(end.episode_return)
                     window["successes"].append(end.success)
-                for transition, key in nstep.add(end, teaching.keys[end.env]):
-                    replay.add(transition, key)
+                with clock.part("replay"):
+                    for transition, key in nstep.add(end, teaching.keys[end.env]):
+                        replay.add(transition, key)
                 if replay.size < cfg.dqn.warmup:
                     continue
                 credit += cfg.dqn.updates_per_option
                 while credit >= 1.0:
                     credit -= 1.0
-                    batch, keys = replay.sample(rng, cfg.dqn.batch_size)
+                    with clock.part("replay"):
+                        batch, keys = replay.sample(rng, cfg.dqn.batch_size)
                     scales = bonus_scale(cfg, frames), margin_scale(cfg, frames)
-                    work.append((batch, *teaching.labels(keys), *scales))
+                    with clock.part("teacher"):
+                        labels = teaching.labels(keys)
+                    work.append((batch, *labels, *scales))
                     grad_steps += 1
             if frames < next_log and frames < cfg.frames:
                 continue
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
+            timing = clock.pop()
+            t_eval = time.perf_counter()
             ev = evaluate_planner(greedy_dqn(q_values, state.params, cfg.mask_absent), cfg.env, cfg.eval_episodes,
                                   skills, cfg.max_option_frames, cfg.gamma, mask_achieved=cfg.mask_achieved)
             last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
+            last.update(timing, **{"time/eval_s": round(time.perf_counter() - t_eval, 3)})
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
             last["planner/margin_scale"] = margin_scale(cfg, frames)
             last.update(teaching.pop_stats())
@@ -294,17 +308,15 @@ class Advisor:
 def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None):
     """Epsilon-greedy choices for the envs ``idx``; with an advisor, an exploratory choice is
     its draw with probability ``advisor.share``, else uniform over the valid choices."""
-    inputs = decision_inputs(runner, mask_absent)
-    greedy, valid = greedy_choices(runner, q_values, params, mask_absent, inputs)
-    choices = greedy[idx]
+    choices, valid = greedy_choices(runner, q_values, params, mask_absent, idx)
     explored = np.flatnonzero(rng.random(len(idx)) < eps)
     if advisor is not None and len(explored):
         advised = explored[rng.random(len(explored)) < advisor.share]
         if len(advised):
-            choices[advised] = advisor.explore(inputs, idx[advised], rng)
+            choices[advised] = advisor.explore(decision_inputs(runner, mask_absent), idx[advised], rng)
         explored = np.setdiff1d(explored, advised)
     for k in explored:
-        choices[k] = rng.choice(np.flatnonzero(valid[idx[k]]))
+        choices[k] = rng.choice(np.flatnonzero(valid[k]))
     return choices.astype(np.int32)
 
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxhrl.env import grammar, vocab
-from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, encode_goals
 
 DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills" / "grid"
 GOAL_LEN = 8  # every grammar goal has at most 5 words
@@ -50,24 +50,46 @@ def padded_size(n: int) -> int:
     return 1 << (n - 1).bit_length()
 
 
-def make_skill_act(networks):
+def make_skill_act(networks, acting: bool = True):
     """``act(params, carry, image [N,V,V,3], choice [N], reset [N], key, greedy)`` for the skills'
     ``networks`` and parameter trees ``params`` (both in grammar.SKILLS order; networks may
-    differ, memory sizes may not): a host function of a few jitted calls."""
+    differ, memory sizes may not): a host function of a few jitted calls.
+
+    ``acting`` (the default) computes the same actions as the networks' training-time forward
+    pass with less work: each skill's 48 goal encodings are computed once per parameter tree
+    instead of on every call (the goal GRU over the whole table was a fixed cost of every call),
+    the route planner stops relaxing once its map has settled (`relax_until_converged`), and
+    every group's forward pass is dispatched before any result is read, so XLA can run them side
+    by side. False: the training-time forward pass itself (the reference the tests compare with)."""
     goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
+    networks = [network.clone(acting=acting) for network in networks]
 
     def forward(network):
-        def run(params, carry, image, choice, reset):
-            carry, logits, _ = network.apply(params, carry, image[None], goal_tokens, goal_mask,
-                                             choice[None].astype(jnp.int32), reset[None])
-            return carry, logits[0]
+        memory = network.cfg.memory > 0
 
-        return jax.jit(run)
+        def run(params, goals, carry, image, choice, reset):
+            carry, logits, _ = network.apply(params, carry if memory else (), image[None], goal_tokens, goal_mask,
+                                             choice[None].astype(jnp.int32), reset[None],
+                                             None if goals is None else goals[choice][None])
+            return (carry if memory else ()), logits[0]
+
+        encode = jax.jit(lambda params: encode_goals(network.cfg, params, goal_tokens, goal_mask))
+        return jax.jit(run), encode
 
     compiled = {}  # one jitted forward per architecture: skills that share one share its compilations
     for network in networks:
         compiled.setdefault(network.cfg, forward(network))
-    runs = [compiled[network.cfg] for network in networks]
+    runs = [compiled[network.cfg][0] for network in networks]
+    encoders = [compiled[network.cfg][1] for network in networks]
+    goal_cache: dict[int, tuple] = {}  # id(params) -> (params, goal encodings per skill)
+
+    def goals_of(params):
+        if not acting:
+            return (None,) * len(params)
+        cached = goal_cache.get(id(params))
+        if cached is None or cached[0] is not params:
+            cached = goal_cache[id(params)] = (params, tuple(encode(p) for encode, p in zip(encoders, params)))
+        return cached[1]
 
     @jax.jit
     def sample(logits, key, greedy):
@@ -75,20 +97,28 @@ def make_skill_act(networks):
         action = jnp.where(greedy, jnp.argmax(logits, -1), jax.random.categorical(sample_key, logits))
         return action.astype(jnp.int32), key
 
+    memory = networks[0].cfg.memory > 0
+
     def act(params, carry, image, choice, reset, key, greedy):
         choice, reset, image = np.asarray(choice), np.asarray(reset), np.asarray(image)
         skill = SKILL_OF_CHOICE[choice]
-        carry = jax.tree.map(np.array, carry)  # host copies, written row by row below
-        logits = np.zeros((len(choice), 7), np.float32)
+        goals = goals_of(params)
+        if memory:
+            carry = jax.tree.map(np.array, carry)  # host copies, written row by row below
+        launched = []
         for s in np.unique(skill):
             rows = np.flatnonzero(skill == s)
             # Padding repeats the group's first env; its extra outputs are dropped.
             padded = np.concatenate([rows, np.full(padded_size(len(rows)) - len(rows), rows[0])])
-            group_carry = jax.tree.map(lambda c: c[padded], carry)
-            new_carry, group_logits = runs[s](params[s], group_carry, image[padded], choice[padded], reset[padded])
+            group_carry = jax.tree.map(lambda c: c[padded], carry) if memory else ()
+            launched.append((rows, runs[s](params[s], goals[s], group_carry, image[padded], choice[padded],
+                                           reset[padded])))
+        logits = np.zeros((len(choice), 7), np.float32)
+        for rows, (new_carry, group_logits) in launched:
             logits[rows] = np.asarray(group_logits)[: len(rows)]
-            for leaf, new in zip(jax.tree.leaves(carry), jax.tree.leaves(new_carry)):
-                leaf[rows] = np.asarray(new)[: len(rows)]
+            if memory:
+                for leaf, new in zip(jax.tree.leaves(carry), jax.tree.leaves(new_carry)):
+                    leaf[rows] = np.asarray(new)[: len(rows)]
         action, key = sample(logits, key, greedy)
         return action, carry, key
 

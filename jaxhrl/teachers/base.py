@@ -56,11 +56,15 @@ BOT_LABEL_FILE = "bot_labels.sqlite"  # the bot oracle's labels in the run folde
 
 
 def make_teacher(kind: str, llm: LLMConfig, run_dir: pathlib.Path, bot_accuracy: float = 1.0, seed: int = 0):
-    """The teacher ``kind``: None, the bot oracle (right with probability ``bot_accuracy``,
+    """The teacher ``kind``: None, the mission's own goal (`teachers.mission`), the bot oracle (right with probability ``bot_accuracy``,
     otherwise a random goal seeded by ``seed``), or the LLM (or a human, through the same label
     cache), with its labels kept in ``run_dir``."""
     if kind == "none":
         return None
+    if kind == "mission":
+        from jaxhrl.teachers.mission import make_mission_teacher
+
+        return make_mission_teacher(run_dir)
     if kind == "bot":
         from jaxhrl.teachers.bot import BotTeacher
 

@@ -10,6 +10,7 @@ from support import grid_images
 
 from jaxhrl.env import envs, route
 from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, window_offsets
+from jaxhrl.nets import route_planner
 from jaxhrl.nets.route_planner import egocentric_readout, relax
 from jaxhrl.skills.training import with_added_modules
 
@@ -105,3 +106,12 @@ def test_the_warm_start_check_knows_every_route_planner_field():
 
     planner_fields = {f.name for f in dataclasses.fields(NetworkConfig) if f.name.startswith("plan_")}
     assert set(PLAN_FIELDS) == planner_fields  # a new planner option must be copied by check_warm_start too
+
+
+def test_the_acting_readout_gathers_what_the_product_picks():
+    rng = np.random.default_rng(1)
+    dist = jnp.asarray(rng.uniform(0.0, 5.0, (3, 9, 9, 4)), jnp.float32)
+    agent = jnp.asarray([[0, 0], [4, 4], [8, 3]])
+    offsets = jnp.asarray(window_offsets(2))[jnp.asarray([0, 1, 3])]
+    np.testing.assert_array_equal(np.asarray(route_planner.egocentric_readout(dist, agent, offsets, acting=True)),
+                                  np.asarray(route_planner.egocentric_readout(dist, agent, offsets)))

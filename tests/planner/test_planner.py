@@ -386,3 +386,22 @@ def test_teacher_is_heard_until_bonus_and_margin_are_both_annealed():
     assert teacher_heard(bonus_only, 10**6)
     no_margin = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, dqn=dqn.DQNConfig(margin_weight=0.0))
     assert teacher_heard(no_margin, 999) and not teacher_heard(no_margin, 1000)
+
+
+def test_greedy_choices_of_some_envs_are_those_of_the_whole_batch():
+    """Decisions run the Q network on the waiting envs only (padded to at least two rows): the
+    same choices as on every env at once."""
+    from jaxhrl.planner import evaluation, training
+    from jaxhrl.planner.config import PlannerTrainConfig
+
+    cfg = PlannerTrainConfig(env="BabyAI-GoToImpUnlock-v0")
+    _, state, q_values, _ = training.build(cfg)
+    skills = load_skills()
+    vec = VecEnv(cfg.env, 8, lambda i, e: envs.train_seed(2, i, e), skills.view, obs=skills.obs)
+    runner = OptionRunner(vec, skills, skills.params, 64, 0.99, jax.random.key(0))
+    inputs = evaluation.decision_inputs(runner)
+    q_all = np.asarray(q_values(state.params, *inputs))
+    for idx in ([3], [0, 5], [1, 2, 7], np.arange(8)):
+        choices, valid = evaluation.greedy_choices(runner, q_values, state.params, True, np.asarray(idx))
+        np.testing.assert_array_equal(choices, q_all[idx].argmax(-1))
+        np.testing.assert_array_equal(valid, inputs[3][idx])
