@@ -37,6 +37,8 @@ class EvalConfig:
 def main(args=None) -> dict:
     cfg = cli.parse(EvalConfig, args, description=__doc__)
     cli.check_eval_args(cfg.run_dir, cfg.episodes, cfg.env, "planner")
+    if cfg.gif is not None:
+        cli.check_output(cfg.gif, "--gif")
     from jaxhrl.planner.evaluation import evaluate_planner, greedy_dqn
     from jaxhrl.planner.gif import EpisodeRecorder
     from jaxhrl.planner.training import load_planner

@@ -60,20 +60,30 @@ def validate(cfg):
     uses_llm = cfg.planner == "llm" if fixed else cfg.teacher == "llm"
     if uses_llm and cfg.llm.backend == "openai" and not (cfg.llm.base_url and cfg.llm.model):
         raise cli.UsageError("--llm.backend openai needs --llm.base-url and --llm.model")
-    if uses_llm and cfg.llm.backend == "embedded" and cfg.llm.model_path is not None:
-        if not pathlib.Path(cfg.llm.model_path).is_file():
-            raise cli.UsageError(f"--llm.model-path {cfg.llm.model_path}: no such file")
-    elif uses_llm and cfg.llm.backend == "embedded":
-        from jaxhrl.teachers.backends import smollm2_path
-
-        try:
-            smollm2_path()
-        except FileNotFoundError as err:
-            raise cli.UsageError(str(err)) from None
+    if uses_llm and cfg.llm.backend == "embedded":
+        check_model(cfg.llm.model_path)
     if fixed:
         return cfg
     cli.ensure_writable_dir(cfg.run_dir)
     return cfg
+
+
+def check_model(model_path) -> None:
+    """The embedded model (``--llm.model-path``, else the wheel's) is a whole GGUF file: llama.cpp
+    would find out only after the run has started, with a traceback."""
+    from jaxhrl.teachers import gguf
+    from jaxhrl.teachers.backends import smollm2_path
+
+    if model_path is not None and not pathlib.Path(model_path).is_file():
+        raise cli.UsageError(f"--llm.model-path {model_path}: no such file")
+    try:
+        path = model_path or smollm2_path()
+        gguf.check(path)
+    except FileNotFoundError as err:
+        raise cli.UsageError(str(err)) from None
+    except (OSError, gguf.NotGGUF) as err:
+        option = "--llm.model-path " if model_path is not None else "the embedded model "
+        raise cli.UsageError(f"{option}{path}: {err}") from None
 
 
 def check_skills(skills_dir) -> None:

@@ -28,8 +28,13 @@ def main(args=None) -> dict:
     source = pathlib.Path(cfg.run_dir)
     if not (source / "config.json").exists() or not (source / "checkpoints").is_dir():
         cli.fail(f"--run-dir {str(source)!r} is no run folder (config.json, checkpoints)")
+    kind = cli.run_kind(source)
+    if kind != "skill":
+        cli.fail(f"--run-dir {str(source)!r} is {'a ' + kind + ' run' if kind else 'no readable run'}, "
+                 "not a skill run: only skills are shipped")
     if pathlib.Path(cfg.dest).exists():
         cli.fail(f"--dest {str(cfg.dest)!r} exists already")
+    cli.check_output(cfg.dest, "--dest")
     from jaxhrl.runs.checkpoint import SHIPPED_FROM, CheckpointError, Checkpointer
 
     checkpointer = Checkpointer(source / "checkpoints")

@@ -7,12 +7,14 @@ warning, and `CheckpointError` says that none can.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import pathlib
 import shutil
 import sys
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -79,6 +81,32 @@ def _replace(like, restored: dict):
 
 # The host key `ship_skill` writes beside a parameters-only checkpoint: the run it was copied from.
 SHIPPED_FROM = "shipped_from"
+# The host key holding the checksum of the saved arrays: orbax reads flipped bytes back without
+# complaint (a NaN in the parameters then spoils every later update), so restores compare it.
+CHECKSUM = "checksum"
+
+
+def checksum(tree) -> str:
+    """A digest of every array of ``tree`` (dtype, shape, bytes), independent of the containers
+    holding them: a restore without a target returns plain dicts and lists where the saved state
+    had optimiser tuples, with the same arrays."""
+    digests = []
+    for leaf in jax.tree.leaves(tree):
+        if isinstance(leaf, jax.Array) and jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            leaf = jax.random.key_data(leaf)
+        array = np.ascontiguousarray(np.asarray(leaf))
+        head = f"{array.dtype.str}{array.shape}".encode()
+        digests.append(hashlib.blake2b(head + array.tobytes(), digest_size=16).digest())
+    return hashlib.blake2b(b"".join(sorted(digests)), digest_size=16).hexdigest()
+
+
+def verify(tree, host: dict, step, directory) -> None:
+    """Raise CheckpointError if ``host`` holds a checksum that ``tree`` does not match (a
+    checkpoint saved before checksums were kept has none, and is trusted as before)."""
+    want = host.get(CHECKSUM)
+    if want is not None and checksum(tree) != want:
+        raise CheckpointError(f"checkpoint {directory / str(step)} fails its checksum (its arrays changed "
+                              "after they were saved)")
 
 
 class Checkpointer:
@@ -96,13 +124,14 @@ class Checkpointer:
     def save(self, step: int, state, host: dict) -> None:
         items = _items(state)
         self._manager.save(step, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(items), host=ocp.args.JsonSave(host)))
+            state=ocp.args.StandardSave(items), host=ocp.args.JsonSave({**host, CHECKSUM: checksum(items)})))
 
     def save_params(self, step: int, params, host: dict) -> None:
         """A checkpoint of the parameters alone (what a frozen skill needs): `restore_params` and
         warm starts read it; `restore` cannot resume a run from it (no optimiser state)."""
+        items = {"params": params}
         self._manager.save(step, args=ocp.args.Composite(
-            state=ocp.args.StandardSave({"params": params}), host=ocp.args.JsonSave(host)))
+            state=ocp.args.StandardSave(items), host=ocp.args.JsonSave({**host, CHECKSUM: checksum(items)})))
 
     def latest_step(self):
         return self._manager.latest_step()
@@ -120,7 +149,10 @@ class Checkpointer:
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         out = self._manager.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract), host=ocp.args.JsonRestore()))
-        return _replace(like, out.state), dict(out.host)
+        host = dict(out.host)
+        verify(out.state, host, step, self.directory)
+        host.pop(CHECKSUM, None)
+        return _replace(like, out.state), host
 
     def restore_params(self, step=None):
         """Only the parameters of a checkpoint, as saved (no train state or optimiser needed).
@@ -136,7 +168,9 @@ class Checkpointer:
         reasons = []
         for s in steps:
             try:
-                out = self._manager.restore(s, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
+                out = self._manager.restore(s, args=ocp.args.Composite(
+                    state=ocp.args.StandardRestore(), host=ocp.args.JsonRestore()))
+                verify(out.state, dict(out.host), s, self.directory)
                 params = out.state["params"]
             except Exception as err:  # noqa: BLE001 - any damage: try the next older checkpoint
                 reasons.append(f"checkpoint {self.directory / str(s)} is unreadable ({describe(err)})")
@@ -150,7 +184,9 @@ class Checkpointer:
     def restore_host(self, step: int) -> dict:
         """The host dict saved with checkpoint ``step`` (frames, counters, metrics line)."""
         out = self._manager.restore(step, args=ocp.args.Composite(host=ocp.args.JsonRestore()))
-        return dict(out.host)
+        host = dict(out.host)
+        host.pop(CHECKSUM, None)
+        return host
 
     def set_aside(self, step: int, folder) -> pathlib.Path:
         """Move checkpoint ``step`` into ``folder`` (out of the way of later saves: orbax skips a save

@@ -137,9 +137,12 @@ def resume_or_new(cfg):
     saved = run_dir / "config.json"
     if cfg.resume and saved.exists():
         try:
-            return run_config.resumed(cfg, run_dir)
+            cfg, notes = run_config.resumed(cfg, run_dir)
         except run_config.ConfigError as err:
             raise UsageError(str(err)) from None
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
+        return cfg
     if not cfg.resume and (saved.exists() or (run_dir / "metrics.jsonl").exists()) and _holds_a_run(run_dir):
         raise UsageError(f"run dir {str(run_dir)!r} already holds a run: pass --resume or pick another")
     return cfg
@@ -171,16 +174,54 @@ def load_run(load, *args):
         fail(str(err))
 
 
+def run_kind(run_dir) -> str | None:
+    """What ran in ``run_dir``, by the keys of its config.json: "planner", "skill" or "flat"
+    (None: unreadable, or none of these)."""
+    try:
+        data = run_config.load_json(run_dir)
+    except run_config.ConfigError:
+        return None
+    if "dqn" in data:
+        return "planner"
+    if "skill" in data:
+        return "skill"
+    return "flat" if "algo" in data else None
+
+
+_EVALUATES = {"planner": "train/eval_planner.py", "skill": "train/eval_skill.py", "flat": "train/eval_skill.py"}
+
+
 def check_eval_args(run_dir, episodes: int, env: str | None, kind: str) -> None:
-    """The checks every evaluation command makes before loading anything (fails with exit 2)."""
+    """The checks every evaluation command makes before loading anything (fails with exit 2):
+    ``kind`` "planner" takes planner runs, "skill" skill and flat runs (one policy each)."""
     from jaxhrl.env import envs
 
     if episodes <= 0:
         fail(f"--episodes must be positive, got {episodes}")
     if not (pathlib.Path(run_dir) / "config.json").exists():
         fail(f"{str(run_dir)!r} is not a {kind} run dir (no config.json)")
+    found = run_kind(run_dir)
+    if found is not None and (found == "planner") != (kind == "planner"):
+        fail(f"{str(run_dir)!r} is a {found} run, not a {kind} run ({_EVALUATES[found]} evaluates it)")
     if env is not None:
         try:
             envs.check_env_id(env)
         except ValueError as err:
             fail(str(err))
+
+
+def check_output(path, option: str) -> None:
+    """Fail (exit 2) unless ``path`` can be written: the closest folder that exists on its way
+    is a folder files can be created in, and ``path`` is not a folder. Checked before the work
+    whose result it receives."""
+    path = pathlib.Path(path).absolute()
+    if path.is_dir():
+        fail(f"{option} {path}: is a folder")
+    parent = next(p for p in path.parents if p.exists())
+    if not parent.is_dir():
+        fail(f"{option} {path}: {parent} is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as err:
+        fail(f"{option} {path}: cannot write in {parent} ({err.strerror or err})")

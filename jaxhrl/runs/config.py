@@ -140,7 +140,13 @@ def to_json(cfg) -> dict:
     return convert(cfg)
 
 
+def _kind(value) -> str:
+    return "null" if value is None else f"{type(value).__name__} {json.dumps(value)[:40]}"
+
+
 def _build(tp, value, where: str):
+    """``value`` (parsed JSON) as the type hint ``tp`` says, checked as the command line checks
+    it: a wrong type is a ConfigError naming the key, not a failure deep inside the run."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         options = typing.get_args(tp)
@@ -150,10 +156,36 @@ def _build(tp, value, where: str):
         origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         return from_json(tp, value, where)
+    if origin is typing.Literal:
+        if value not in typing.get_args(tp) or isinstance(value, bool) != any(isinstance(a, bool) for a in typing.get_args(tp)):
+            raise ConfigError(f"{where}: expected one of {', '.join(map(str, typing.get_args(tp)))}, got {_kind(value)}")
+        return value
     if tp is pathlib.Path:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a path (a string), got {_kind(value)}")
         return pathlib.Path(value)
     if origin is tuple or tp is tuple:
-        return tuple(value)
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected a list, got {_kind(value)}")
+        items = typing.get_args(tp)
+        if len(items) == 2 and items[1] is Ellipsis:
+            return tuple(_build(items[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if items and len(items) != len(value):
+            raise ConfigError(f"{where}: expected {len(items)} items, got {len(value)}")
+        return tuple(_build(t, v, f"{where}[{i}]") for i, (t, v) in enumerate(zip(items, value))) if items else tuple(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {_kind(value)}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {_kind(value)}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {_kind(value)}")
+        return float(value)
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {_kind(value)}")
     return value
 
 
@@ -221,9 +253,62 @@ def with_keys_added(cls, data):
     return data
 
 
+# What a --resume takes from its command line. The budget, the progress bar and the run folder's
+# place, and how the teacher is reached (server, key variable, timeouts, retries): a moved or
+# slow server must not keep a resumed run calling the old one. Everything else changes results
+# and is the saved run's.
+RESUME_KEEPS_NEW = ("run_dir", "frames", "resume", "progress")
+CONNECTION = ("llm.base_url", "llm.api_key_env", "llm.timeout", "llm.retries", "llm.backoff", "llm.max_delay",
+              "llm.breaker_failures", "llm.breaker_cooldown")
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING  # required: any value is given
+
+
+def _given(new, saved, prefix=""):
+    """(dotted name, new value, saved value) of each setting of ``new`` given on the command
+    line (not its default) that differs from ``saved``."""
+    for f in dataclasses.fields(new):
+        name, value, old = prefix + f.name, getattr(new, f.name), getattr(saved, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _given(value, old, name + ".")
+            continue
+        default = _default(f)
+        if value != old and (default is dataclasses.MISSING or value != default):
+            yield name, value, old
+
+
+def _replace_dotted(cfg, dotted: str, value):
+    head, _, rest = dotted.partition(".")
+    if not rest:
+        return dataclasses.replace(cfg, **{head: value})
+    return dataclasses.replace(cfg, **{head: _replace_dotted(getattr(cfg, head), rest, value)})
+
+
+def option(dotted: str) -> str:
+    return "--" + dotted.replace("_", "-")
+
+
 def resumed(cfg, run_dir):
-    """The config a ``--resume`` runs with: the saved one wins, except the frame budget (the new
-    total), the progress bar, and where the run folder is now."""
+    """(config, notes): the config a ``--resume`` runs with, the saved one, except what
+    `RESUME_KEEPS_NEW` and `CONNECTION` name, which the command line sets (a note says which
+    connection settings it changed). Any other setting given that differs from the saved run is a
+    ConfigError: a resumed run cannot change its results."""
     old = load(type(cfg), run_dir)
-    return dataclasses.replace(old, run_dir=pathlib.Path(run_dir), frames=cfg.frames, resume=True,
-                               progress=cfg.progress)
+    notes = []
+    for name, value, saved in _given(cfg, old):
+        if name in RESUME_KEEPS_NEW:
+            continue
+        if name not in CONNECTION:
+            raise ConfigError(f"{option(name)} {value} differs from the resumed run's {saved}: a resumed run "
+                              "keeps the settings that change its results (start a new run folder to change it)")
+        old = _replace_dotted(old, name, value)
+        notes.append(f"{option(name)} given with --resume replaces the saved run's")
+    cfg = dataclasses.replace(old, run_dir=pathlib.Path(run_dir), frames=cfg.frames, resume=True,
+                              progress=cfg.progress)
+    return cfg, notes

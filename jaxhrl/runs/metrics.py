@@ -34,19 +34,31 @@ def finite(metrics: dict) -> dict:
 
 
 class MetricsWriter:
-    def __init__(self, run_dir, resume_frames: int | None = None, resume_line: dict | None = None):
+    def __init__(self, run_dir, resume_frames: int | None = None, resume_line: dict | None = None,
+                 saved_lines: dict[int, dict] | None = None):
         """With ``resume_frames`` (the step resumed from), lines logged after it are dropped, so no
         interval appears twice; ``resume_line`` (that step's own line, saved with its checkpoint)
-        replaces whatever the file holds for it, so a kill between checkpoint and log loses nothing."""
+        replaces whatever the file holds for it, so a kill between checkpoint and log loses nothing.
+        ``saved_lines`` (frames -> line, of the older checkpoints kept) fill in the lines before
+        it that the file lacks (a damaged line, a deleted file), with a warning naming them."""
         run_dir = pathlib.Path(run_dir)
         self.path = run_dir / "metrics.jsonl"
-        if resume_frames is not None and self.path.exists():
+        if resume_frames is not None and (self.path.exists() or saved_lines or resume_line is not None):
+            logged = read_lines(self.path) if self.path.exists() else []
             if resume_line is None:
-                lines = [ln for ln in read_lines(self.path) if ln["frames"] <= resume_frames]
+                kept = {ln["frames"]: ln for ln in logged if ln["frames"] <= resume_frames}
             else:
-                lines = [ln for ln in read_lines(self.path) if ln["frames"] < resume_frames] + [resume_line]
+                kept = {ln["frames"]: ln for ln in logged if ln["frames"] < resume_frames}
+            restored = sorted(f for f in (saved_lines or {}) if f < resume_frames and f not in kept)
+            for frames in restored:
+                kept[frames] = saved_lines[frames]
+            if resume_line is not None:
+                kept[resume_frames] = resume_line
+            if restored:
+                print(f"warning: {self.path} lacked the lines of frames {', '.join(map(str, restored))}; "
+                      "restored from their checkpoints", file=sys.stderr)
             tmp = self.path.with_suffix(".jsonl.tmp")
-            tmp.write_text("".join(json.dumps(ln) + "\n" for ln in lines))
+            tmp.write_text("".join(json.dumps(kept[f]) + "\n" for f in sorted(kept)))
             tmp.replace(self.path)
         self._file = self.path.open("a")
         # purge_step: TensorBoard hides events of earlier files from this step on (no repeated

@@ -17,8 +17,10 @@ restores it and loads the sidecar of the same step; if either cannot be read (or
 not match the checkpoint), it says so, moves both into ``<run>/damaged/`` (a later save of the
 same step would otherwise be skipped by orbax) and tries the next older checkpoint. It then cuts
 metrics.jsonl back to the lines logged before that step and re-appends the step's own line from
-the checkpoint (so no line is lost or repeated), and tells TensorBoard to purge the steps from it
-on and logs that line again. Checkpoints are numbered by frames, which grow with every log
+the checkpoint (so no line is lost or repeated); a line the file lacks (damaged, or the file
+deleted) is restored from the older checkpoints kept, which hold theirs. It tells TensorBoard to
+purge the steps from the resumed one on and logs that line again. A checkpoint's arrays carry a
+checksum, so flipped bytes make it damaged like any other. Checkpoints are numbered by frames, which grow with every log
 interval, so every interval is saved. A resumed run with no checkpoint yet starts afresh (its
 metrics.jsonl emptied).
 """
@@ -56,19 +58,22 @@ class Run:
         of the checkpoint being restored and raises if it is damaged or does not match ``host``.
         Writes config.json and opens the logs; raises RunError, having written nothing, if no
         checkpoint can be resumed."""
-        step, line, sidecar = None, None, None
+        step, line, sidecar, saved_lines = None, None, None, {}
         if self.cfg.resume:
             state, host, step = self._restore(state, host, load_sidecar)
             line = host.pop("metrics", None)
             if step is not None and self.sidecar is not None:
                 sidecar = self._sidecar_path(step)
+            if step is not None:
+                saved_lines = self._saved_lines(step)
         if self.sidecar is not None:  # a sidecar file a kill cut short
             for tmp in (self.dir / self.sidecar).glob("*.tmp.npz"):
                 tmp.unlink(missing_ok=True)
         run_config.save(self.cfg, self.dir)
         # resumed without a checkpoint: lines a damaged or cut run left behind are dropped
         resume_frames = step if step is not None or not self.cfg.resume else 0
-        self.writer = MetricsWriter(self.dir, resume_frames=resume_frames, resume_line=line)
+        self.writer = MetricsWriter(self.dir, resume_frames=resume_frames, resume_line=line,
+                                    saved_lines=saved_lines)
         self.bar = tqdm.tqdm(total=self.cfg.frames, initial=min(host["frames"], self.cfg.frames), unit="frame",
                              disable=not self.cfg.progress, dynamic_ncols=True, desc=self.desc)
         return state, host, sidecar
@@ -102,6 +107,20 @@ class Run:
             raise RunError(f"no checkpoint in {self.dir / 'checkpoints'} can be resumed "
                            f"(newest, {bad}: {reason})")
         return state, host, None
+
+    def _saved_lines(self, step: int) -> dict[int, dict]:
+        """The metrics lines saved with the kept checkpoints before ``step`` (frames -> line): what
+        a damaged or deleted metrics.jsonl is rebuilt from."""
+        out = {}
+        for s in self.checkpointer.all_steps():
+            if s < step:
+                try:
+                    line = self.checkpointer.restore_host(s).get("metrics")
+                except Exception:  # noqa: BLE001 - an unreadable host: that line stays as the file has it
+                    continue
+                if isinstance(line, dict) and isinstance(line.get("frames"), int):
+                    out[s] = line
+        return out
 
     def _shipped(self, step: int) -> bool:
         """Whether checkpoint ``step`` was written by ``ship_skill`` (parameters alone)."""
