@@ -130,6 +130,7 @@ def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
         result = evaluation.evaluate_planner(choose, cfg.env, cfg.eval_episodes, skills, max_option_frames,
                                              cfg.gamma, max_parallel=1 if cfg.planner == "human" else 16,
                                              on_step=bar)
+        bar.finished()
         line.update(result)
     except EndOfInput:
         # The person is done: the episode under way ends here, with no figures for it or the rest.
@@ -160,6 +161,10 @@ class EpisodeBar:
             self.begun = begun
             self._bar.n = max(0, begun - len(runner.vec.episodes))  # those certainly finished
             self._bar.refresh()
+
+    def finished(self) -> None:
+        self._bar.n = self.episodes
+        self._bar.refresh()
 
     def close(self) -> None:
         self._bar.close()

@@ -217,7 +217,9 @@ def test_a_shipped_copy_keeps_the_parameters_alone_and_loads_like_its_run(tmp_pa
 
     source, dest = tmp_path / "goto", tmp_path / "shipped" / "goto"
     skills.main([*TINY, "--frames", "256", "--run-dir", str(source)])
+    capsys.readouterr()
     line = ship_skill.main(["--run-dir", str(source), "--dest", str(dest)])
+    assert last_line(capsys.readouterr().out) == line
     assert line["step"] == 256 and sorted(p.name for p in dest.iterdir()) == ["checkpoints", "config.json",
                                                                                "metrics.jsonl"]
     run_bytes = sum(f.stat().st_size for f in (source / "checkpoints" / "256").rglob("*") if f.is_file())
