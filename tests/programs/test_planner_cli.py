@@ -79,7 +79,8 @@ def test_a_fixed_seed_gives_the_same_planner_run(tmp_path):
         assert out.returncode == 0, out.stderr
 
     def strip(run_dir):
-        return [{k: v for k, v in ln.items() if k != "fps"} for ln in lines_of(run_dir)]
+        return [{k: v for k, v in ln.items() if k != "fps" and not k.startswith("time/")}  # wall-clock figures
+                for ln in lines_of(run_dir)]
 
     assert strip(tmp_path / "a") == strip(tmp_path / "b")
 
