@@ -73,6 +73,20 @@ class PlannerTrainConfig:
     learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
+    advice: Literal["direct", "q-filter", "select"] = "direct"
+    """How the labels reach the DQN. direct: the bonus and the margin loss on every labelled
+    transition. q-filter: only where a critic trained on the environment's reward alone rates the
+    label within --filter-delta of its best choice (`planner/qfilter.py`): a label that the
+    returns show to be wrong stops being heard. select: the taught DQN (direct) and that critic
+    both learn, and each episode is played by the one whose recent episodes succeed more often,
+    evaluation too (`planner/heads.py`)."""
+    filter_delta: float = dataclasses.field(default=0.05, metadata={"range": FRACTION})
+    """--advice q-filter: how far below the critic's best choice a label may be rated and still
+    pass (returns are at most 1)."""
+    audit_fraction: float = dataclasses.field(default=0.0, metadata={"range": FRACTION})
+    """Share of the queried states whose bot-oracle choice is also computed, for the logs only:
+    with --advice q-filter, the pass rates of the labels that are and are not the oracle's
+    (filter/right_pass_rate, filter/wrong_pass_rate). About 20 ms of one core per audited state."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (train/skills.py run folders)."""
     skill_temperature: float | None = None

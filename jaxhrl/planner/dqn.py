@@ -121,6 +121,11 @@ def margin_loss(q, valid, label, has_label, margin: float):
 def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
     """Jitted ``update(state, batch, label, has_label, lam, literal, margin_scale=1) -> (state, metrics)``;
     ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing it does not recompile)."""
+    return jax.jit(dqn_update(net, cfg), donate_argnums=0)
+
+
+def dqn_update(net: PlannerNet, cfg: DQNConfig):
+    """`make_dqn_update`'s function before jitting (for updates that combine several)."""
     matches = jnp.asarray(match_matrix())
 
     def update(state: DQNState, batch: Batch, label, has_label, lam, literal, margin_scale=1.0):
@@ -157,7 +162,7 @@ def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
         metrics["grad_norm"] = optax.global_norm(grads)
         return state.replace(target_params=target), metrics
 
-    return jax.jit(update, donate_argnums=0)
+    return update
 
 
 def epsilon(cfg: DQNConfig, frames: int, total_frames: int) -> float:

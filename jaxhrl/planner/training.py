@@ -18,12 +18,14 @@ import time
 import jax
 import numpy as np
 
-from jaxhrl.env import envs
+from jaxhrl.env import envs, grammar
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.nets.planner import PlannerNet
-from jaxhrl.planner import advice, dqn
+from jaxhrl.planner import dqn, qfilter
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_choices, greedy_dqn
+from jaxhrl.planner.heads import HeadSelector
+from jaxhrl.planner.learner import Learner, grid_shape
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.planner.replay import NStep, ReplayBuffer
 from jaxhrl.planner.timing import Stopwatch
@@ -32,17 +34,9 @@ from jaxhrl.runs.checkpoint import Checkpointer
 from jaxhrl.runs.scaffold import Run
 from jaxhrl.skills.frozen import load_skills
 from jaxhrl.teachers.base import make_teacher
+from jaxhrl.teachers.bot import bot_choice
 
-
-def grid_shape(env_id: str) -> tuple[int, int, int]:
-    env = envs.make_env(env_id)
-    return env.width, env.height, envs.FULL_GRID_CHANNELS
-
-
-def build(cfg: PlannerTrainConfig):
-    net = PlannerNet(cfg.net)
-    state = dqn.init_dqn_state(net, cfg.dqn, grid_shape(cfg.env), jax.random.key(cfg.seed))
-    return net, state, dqn.make_q_values(net), dqn.make_dqn_update(net, cfg.dqn)
+AUDIT_BUCKETS = 1000  # a state is audited when its key falls in the first share of this many buckets
 
 
 class _Teaching:
@@ -60,6 +54,9 @@ class _Teaching:
         self.waiting: dict[int, tuple[int, int, float]] = {}  # env -> (key, env frame, time) of its open query
         self.wait_s, self.waits = 0.0, 0
         self.silenced = False  # queries stopped for good (the teacher annealed away)
+        # The oracle's choice of an audited share of the queried states (for the logs only).
+        self.audit_below = int(cfg.audit_fraction * AUDIT_BUCKETS)
+        self.oracle: dict[int, int] = {}
 
     def offer(self, runner: OptionRunner, idx, env_frames: np.ndarray, querying: bool = True) -> None:
         """``querying`` False: states are still keyed (for the label fraction) but none is sent,
@@ -76,6 +73,9 @@ class _Teaching:
             query = querying and env_frames[i] - self.last_query[i] >= self.cfg.query_interval
             self.keys[i] = key = self.teacher.observe(runner.vec.envs[i], query)
             self.decisions.append(key)
+            if query and key % AUDIT_BUCKETS < self.audit_below and key not in self.oracle:
+                choice = bot_choice(runner.vec.envs[i])
+                self.oracle[key] = -1 if choice is None else choice
             if query:
                 self.last_query[i] = env_frames[i]
                 if self.bounded:
@@ -103,14 +103,17 @@ class _Teaching:
                 del self.waiting[i]
 
     def labels(self, keys: np.ndarray):
+        """(label, has label, the oracle's audited choice or -1) per key."""
+        oracle = np.array([self.oracle.get(int(k), -1) for k in keys], np.int32) if self.oracle else \
+            np.full(len(keys), -1, np.int32)
         if self.teacher is None:
-            return np.zeros(len(keys), np.int32), np.zeros(len(keys), bool)
+            return np.zeros(len(keys), np.int32), np.zeros(len(keys), bool), oracle
         t = time.perf_counter()
         labels, has = self.teacher.lookup(keys)
         self.blocked_s += time.perf_counter() - t
         self.sampled += len(keys)
         self.labelled += int(has.sum())
-        return labels, has
+        return labels, has, oracle
 
     def pop_stats(self) -> dict:
         if self.teacher is None:
@@ -154,10 +157,10 @@ def train(cfg: PlannerTrainConfig) -> dict:
     """Train until ``cfg.frames``; returns the last metrics line."""
     run_dir = pathlib.Path(cfg.run_dir)
     skills = load_skills(cfg.skills_dir, cfg.skill_temperature)
-    net, state, q_values, update = build(cfg)
-    advisor = Advisor(cfg, net) if cfg.explore_advice > 0 else None
+    learner = Learner(cfg)
+    q_values, advisor = learner.q_values, learner.advisor
     run = Run(cfg, desc=f"planner {cfg.teacher} {cfg.env}", sidecar="replay")
-    fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None}
+    fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None, "heads": None}
     replay = ReplayBuffer(cfg.dqn.buffer_size, grid_shape(cfg.env))
 
     def load_replay(path, saved):
@@ -165,8 +168,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
         if "replay_size" in saved and (replay.size, replay.cursor) != (saved["replay_size"], saved["replay_cursor"]):
             raise ValueError(f"{path} holds {replay.size} options, its checkpoint {saved['replay_size']}")
 
-    saved, host, _ = run.start(_to_save(state, advisor), fresh, load_replay)
-    state = saved if advisor is None else advisor.restored(saved)
+    saved, host, _ = run.start(learner.to_save(), fresh, load_replay)
+    learner.restore(saved)
     nstep = NStep(cfg.dqn.n_step)
     rng = np.random.default_rng(cfg.seed)
     if host["rng"]:
@@ -181,6 +184,9 @@ def train(cfg: PlannerTrainConfig) -> dict:
                           stopwatch=clock)
     teaching = _Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
+    selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice == "select" else None
+    if selector is not None:
+        selector.restore(host.get("heads"))
     env_frames = np.zeros(cfg.num_envs, np.int64)
     window = {"returns": [], "successes": [], "option_frames": [], "achieved": [], "losses": []}
     last, t_log, frames_log = {}, time.perf_counter(), frames
@@ -197,18 +203,19 @@ def train(cfg: PlannerTrainConfig) -> dict:
             idx = runner.pending()
             if len(idx):
                 with clock.part("planner_act"):
-                    choices = _choose(runner, idx, q_values, state.params, eps, rng, cfg.mask_absent, advisor)
+                    greedy = _greedy(runner, idx, q_values, learner, selector, cfg.mask_absent)
+                    choices = _choose(runner, idx, q_values, learner.state.params, eps, rng, cfg.mask_absent,
+                                      advisor, greedy)
                 runner.set_choices(idx, choices)
                 with clock.part("teacher"):
                     teaching.offer(runner, idx, env_frames, teacher_heard(cfg, frames))
             with clock.part("teacher"):
                 teaching.bound_lag(env_frames)
-            future = worker.submit(_apply_updates, update, state, work, cfg.literal_bonus, advisor) if work else None
+            future = worker.submit(learner.apply, work) if work else None
             ends = runner.step()
             if future is not None:
                 with clock.part("update_wait"):
-                    state, metrics = future.result()
-                window["losses"] += metrics
+                    window["losses"] += future.result()
                 work = []
             frames += cfg.num_envs
             env_frames += 1
@@ -220,6 +227,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 if end.terminated or end.truncated:
                     window["returns"].append(end.episode_return)
                     window["successes"].append(end.success)
+                    if selector is not None:
+                        selector.episode_ended(end.env, end.success)
                 with clock.part("replay"):
                     for transition, key in nstep.add(end, teaching.keys[end.env]):
                         replay.add(transition, key)
@@ -240,16 +249,22 @@ def train(cfg: PlannerTrainConfig) -> dict:
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
             timing = clock.pop()
             t_eval = time.perf_counter()
-            ev = evaluate_planner(greedy_dqn(q_values, state.params, cfg.mask_absent), cfg.env, cfg.eval_episodes,
+            acting = learner.state if selector is None or selector.best() == 0 else learner.critic
+            ev = evaluate_planner(greedy_dqn(q_values, acting.params, cfg.mask_absent), cfg.env, cfg.eval_episodes,
                                   skills, cfg.max_option_frames, cfg.gamma, mask_achieved=cfg.mask_achieved)
             last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
             last.update(timing, **{"time/eval_s": round(time.perf_counter() - t_eval, 3)})
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
             last["planner/margin_scale"] = margin_scale(cfg, frames)
             last.update(teaching.pop_stats())
-            run.commit(_to_save(state, advisor), {"frames": frames, "options": options, "grad_steps": grad_steps,
+            if cfg.advice == "q-filter":
+                last.update(qfilter.pass_rates(last))
+            if selector is not None:
+                last.update(selector.pop_stats())
+            run.commit(learner.to_save(), {"frames": frames, "options": options, "grad_steps": grad_steps,
                                "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state,
-                               "replay_size": replay.size, "replay_cursor": replay.cursor}, last, replay.save)
+                               "replay_size": replay.size, "replay_cursor": replay.cursor,
+                               "heads": None if selector is None else selector.state()}, last, replay.save)
             run.bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.3f}")
             window = {k: [] for k in window}
             next_log += cfg.log_interval
@@ -262,53 +277,25 @@ def train(cfg: PlannerTrainConfig) -> dict:
     return last or run.last_line()  # nothing done: a resumed, finished run reports its last line
 
 
-def _apply_updates(update, state, work, literal, advisor=None):
-    metrics = []
-    for batch, label, has, lam, margin in work:
-        state, m = update(state, batch, label, has, lam, literal, margin)
-        if advisor is not None:  # the same batch and labels: the advisor learns what the bonus sees
-            m = {**m, **advisor.update(batch, label, has)}
-        metrics.append(m)
-    return state, metrics
+def _greedy(runner, idx, q_values, learner, selector, mask_absent):
+    """(greedy choices, valid choices) of the envs ``idx``: the DQN's, or with a head selector
+    each env's acting network's."""
+    if selector is None:
+        return greedy_choices(runner, q_values, learner.state.params, mask_absent, idx)
+    choices = np.zeros(len(idx), np.int64)
+    valid = np.zeros((len(idx), grammar.NUM_CHOICES), bool)
+    for head, state in enumerate((learner.state, learner.critic)):
+        rows = np.flatnonzero(selector.head[idx] == head)
+        if len(rows):
+            choices[rows], valid[rows] = greedy_choices(runner, q_values, state.params, mask_absent, idx[rows])
+    return choices, valid
 
 
-def _to_save(state, advisor):
-    """What a checkpoint holds: the DQN's training state, and the advisor's beside it if any."""
-    return state if advisor is None else (state, advisor.state)
-
-
-class Advisor:
-    """The advisor's training state beside the DQN's (`planner/advice.py`); ``update`` runs in
-    the update worker, ``explore`` in the host loop once that worker's updates are done."""
-
-    def __init__(self, cfg: PlannerTrainConfig, net):
-        self.share = cfg.explore_advice
-        self.state = advice.init_advisor(net, grid_shape(cfg.env), jax.random.key(cfg.seed + 2), cfg.dqn.lr)
-        self._update = advice.make_advice_update(net)
-        self._logits = dqn.make_q_values(net)  # the same masked forward pass, read as logits
-
-    def restored(self, saved):
-        state, self.state = saved
-        return state
-
-    def update(self, batch, label, has) -> dict:
-        self.state, metrics = self._update(self.state, batch, label, has)
-        return metrics
-
-    def explore(self, inputs, idx, rng) -> np.ndarray:
-        """Choices for the exploring envs ``idx``, drawn from the advisor's softmax over the valid
-        ones (``inputs``: `decision_inputs` of every env)."""
-        valid = inputs[3]
-        logits = np.asarray(self._logits(self.state.params, *inputs), np.float64)[idx]
-        p = np.exp(logits - logits.max(-1, keepdims=True)) * valid[idx]
-        p /= p.sum(-1, keepdims=True)
-        return np.array([rng.choice(len(row), p=row) for row in p], np.int32)
-
-
-def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None):
+def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None, greedy=None):
     """Epsilon-greedy choices for the envs ``idx``; with an advisor, an exploratory choice is
-    its draw with probability ``advisor.share``, else uniform over the valid choices."""
-    choices, valid = greedy_choices(runner, q_values, params, mask_absent, idx)
+    its draw with probability ``advisor.share``, else uniform over the valid choices.
+    ``greedy``: the envs' (greedy choices, valid choices), if already computed."""
+    choices, valid = greedy_choices(runner, q_values, params, mask_absent, idx) if greedy is None else greedy
     explored = np.flatnonzero(rng.random(len(idx)) < eps)
     if advisor is not None and len(explored):
         advised = explored[rng.random(len(explored)) < advisor.share]

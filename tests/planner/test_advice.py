@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from jaxhrl.nets.planner import PlannerNet, PlannerNetConfig
-from jaxhrl.planner import advice, dqn, training
+from jaxhrl.planner import advice, dqn, learner, training
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.runs.checkpoint import Checkpointer
 
@@ -64,7 +64,7 @@ def test_exploration_follows_the_advisor_with_its_share_and_never_leaves_the_val
     batch = _batch(rng)
     cfg = PlannerTrainConfig(explore_advice=1.0, net=TINY)
     net = PlannerNet(TINY)
-    advisor = training.Advisor(cfg, net)
+    advisor = learner.Advisor(cfg, net)
     update = advice.make_advice_update(net)
     for _ in range(150):  # every state's label: choice 7
         advisor.state, _ = update(advisor.state, batch, np.full(16, 7, np.int32), np.ones(16, bool))

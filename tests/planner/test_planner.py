@@ -391,11 +391,11 @@ def test_teacher_is_heard_until_bonus_and_margin_are_both_annealed():
 def test_greedy_choices_of_some_envs_are_those_of_the_whole_batch():
     """Decisions run the Q network on the waiting envs only (padded to at least two rows): the
     same choices as on every env at once."""
-    from jaxhrl.planner import evaluation, training
-    from jaxhrl.planner.config import PlannerTrainConfig
+    from jaxhrl.planner import evaluation
+    from jaxhrl.planner.learner import Learner
 
-    cfg = PlannerTrainConfig(env="BabyAI-GoToImpUnlock-v0")
-    _, state, q_values, _ = training.build(cfg)
+    learner = Learner(PlannerTrainConfig(env="BabyAI-GoToImpUnlock-v0"))
+    state, q_values, cfg = learner.state, learner.q_values, learner.cfg
     skills = load_skills()
     vec = VecEnv(cfg.env, 8, lambda i, e: envs.train_seed(2, i, e), skills.view, obs=skills.obs)
     runner = OptionRunner(vec, skills, skills.params, 64, 0.99, jax.random.key(0))

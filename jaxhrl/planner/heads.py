@@ -1,0 +1,69 @@
+"""Trust learned from outcomes: which of two Q networks acts, chosen by the returns each earns.
+
+With ``--advice select`` two networks learn from the same replay: the taught one (the teacher's
+bonus and margin loss, as with ``direct``) and a critic that never hears the teacher (`qfilter`'s,
+without its filter). Each episode is played by one of them, picked at the episode's start: with
+probability ``2 * min_share`` uniformly, else the one whose last ``window`` episodes succeeded
+more often (the taught one on a tie, or while either has fewer than ``min_episodes``). So a right
+teacher keeps acting as long as it pays, a wrong one is outplayed once the critic's own returns
+pass it, and each network plays at least ``min_share`` of the episodes, which keeps the critic's
+data its own in part. Evaluation uses the better of the two by the same windows.
+
+The selector draws from a generator of its own, so choosing heads does not change the loop's
+other random draws; its windows and generator are saved with the run.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+HEADS = ("taught", "critic")
+
+
+class HeadSelector:
+    def __init__(self, num_envs: int, seed: int, window: int = 100, min_share: float = 0.2,
+                 min_episodes: int = 20):
+        self.window, self.min_share, self.min_episodes = window, min_share, min_episodes
+        self.rng = np.random.default_rng([seed, 4])
+        self.results = [deque(maxlen=window) for _ in HEADS]
+        self.head = np.zeros(num_envs, np.int64)
+        self.played = np.zeros(len(HEADS), np.int64)  # episodes started per head since the last log
+        for i in range(num_envs):
+            self._start(i)
+
+    def best(self) -> int:
+        if min(len(r) for r in self.results) < self.min_episodes:
+            return 0
+        taught, critic = (np.mean(r) for r in self.results)
+        return int(critic > taught)
+
+    def _start(self, i: int) -> None:
+        explore = self.rng.random() < 2 * self.min_share
+        self.head[i] = self.rng.integers(len(HEADS)) if explore else self.best()
+        self.played[self.head[i]] += 1
+
+    def episode_ended(self, i: int, success: bool) -> None:
+        """Env ``i`` ended an episode: count it for its head, and pick the head of its next one."""
+        self.results[self.head[i]].append(float(success))
+        self._start(i)
+
+    def pop_stats(self) -> dict:
+        out = {"select/critic_share": float(self.played[1] / max(1, self.played.sum())),
+               "select/eval_head": float(self.best())}
+        for name, results in zip(HEADS, self.results):
+            out[f"select/{name}_success"] = float(np.mean(results)) if results else None
+        self.played[:] = 0
+        return out
+
+    def state(self) -> dict:
+        return {"rng": self.rng.bit_generator.state, "results": [list(r) for r in self.results],
+                "head": self.head.tolist()}
+
+    def restore(self, state: dict | None) -> None:
+        if not state:
+            return
+        self.rng.bit_generator.state = state["rng"]
+        self.results = [deque(r, maxlen=self.window) for r in state["results"]]
+        self.head = np.array(state["head"], np.int64)

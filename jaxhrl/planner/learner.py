@@ -1,0 +1,96 @@
+"""What a planner run learns: the DQN's training state, and beside it the Q-filter's critic
+(`qfilter`) and the advisor (`advice`) where the configuration asks for them. One object, so that
+the loop applies a frame's gradient steps, saves and restores them all the same way."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from jaxhrl.env import envs
+from jaxhrl.nets.planner import PlannerNet
+from jaxhrl.planner import advice, dqn, qfilter
+from jaxhrl.planner.config import PlannerTrainConfig
+
+
+def grid_shape(env_id: str) -> tuple[int, int, int]:
+    env = envs.make_env(env_id)
+    return env.width, env.height, envs.FULL_GRID_CHANNELS
+
+
+class Learner:
+    """``state``: the DQN's (its parameters choose); ``critic``: the Q-filter's or the head
+    selector's (`heads`), or None;
+    ``advisor``: an `Advisor`, or None."""
+
+    def __init__(self, cfg: PlannerTrainConfig):
+        self.cfg = cfg
+        self.net = PlannerNet(cfg.net)
+        shape = grid_shape(cfg.env)
+        self.state = dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed))
+        self.q_values = dqn.make_q_values(self.net)
+        self.critic = None
+        if cfg.advice in ("q-filter", "select"):
+            self.critic = qfilter.flat_start(dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed + 3)))
+            self._update = qfilter.make_filtered_update(self.net, cfg.dqn, cfg.filter_delta,
+                                                        gate=cfg.advice == "q-filter")
+        else:
+            self._update = dqn.make_dqn_update(self.net, cfg.dqn)
+        self.advisor = Advisor(cfg, self.net) if cfg.explore_advice > 0 else None
+
+    def to_save(self):
+        """What a checkpoint holds: the DQN's state alone (as runs without extras always saved
+        it), or a tuple of it and the extras."""
+        extras = tuple(x for x in (None if self.advisor is None else self.advisor.state, self.critic)
+                       if x is not None)
+        return (self.state, *extras) if extras else self.state
+
+    def restore(self, saved) -> None:
+        if not isinstance(saved, (tuple, list)):
+            self.state = saved
+            return
+        self.state, *extras = saved
+        if self.advisor is not None:
+            self.advisor.state, *extras = extras
+        if self.critic is not None:
+            self.critic, = extras
+
+    def apply(self, work) -> list[dict]:
+        """The gradient steps of ``work`` [(batch, label, has, oracle, lam, margin_scale)], in order
+        (runs in the update worker thread)."""
+        metrics = []
+        literal = self.cfg.literal_bonus
+        for batch, label, has, oracle, lam, margin in work:
+            if self.critic is None:
+                self.state, m = self._update(self.state, batch, label, has, lam, literal, margin)
+            else:
+                self.state, self.critic, m = self._update(self.state, self.critic, batch, label, has, lam, literal,
+                                                          margin, oracle)
+            if self.advisor is not None:  # the same batch and labels: the advisor learns what the bonus sees
+                m = {**m, **self.advisor.update(batch, label, has)}
+            metrics.append(m)
+        return metrics
+
+
+class Advisor:
+    """The advisor's training state beside the DQN's (`planner/advice.py`); ``update`` runs in
+    the update worker, ``explore`` in the host loop once that worker's updates are done."""
+
+    def __init__(self, cfg: PlannerTrainConfig, net):
+        self.share = cfg.explore_advice
+        self.state = advice.init_advisor(net, grid_shape(cfg.env), jax.random.key(cfg.seed + 2), cfg.dqn.lr)
+        self._update = advice.make_advice_update(net)
+        self._logits = dqn.make_q_values(net)  # the same masked forward pass, read as logits
+
+    def update(self, batch, label, has) -> dict:
+        self.state, metrics = self._update(self.state, batch, label, has)
+        return metrics
+
+    def explore(self, inputs, idx, rng) -> np.ndarray:
+        """Choices for the exploring envs ``idx``, drawn from the advisor's softmax over the valid
+        ones (``inputs``: `decision_inputs` of every env)."""
+        valid = inputs[3]
+        logits = np.asarray(self._logits(self.state.params, *inputs), np.float64)[idx]
+        p = np.exp(logits - logits.max(-1, keepdims=True)) * valid[idx]
+        p /= p.sum(-1, keepdims=True)
+        return np.array([rng.choice(len(row), p=row) for row in p], np.int32)
