@@ -61,8 +61,9 @@ def env_only_steps_per_s(args: Args, fast: bool) -> float:
     return steps / (time.perf_counter() - start)
 
 
-# The whole-grid skill network (--obs grid) as the shipped skills configure it, on a 22x22 level.
-GRID_SKILL = {"env": "BabyAI-GoToImpUnlock-v0", "view": 22, "obs": "grid",
+# The whole-grid skill network as the shipped skills configure it, on a 22x22 level: fields of
+# Args (the observation, --obs grid, is not one: the measurements pass it themselves).
+GRID_SKILL = {"env": "BabyAI-GoToImpUnlock-v0", "view": 22,
               "net": NetworkConfig(arch="grid", memory=0, channels=16, conv=(16, 32, 64))}
 
 
