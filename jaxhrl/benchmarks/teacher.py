@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxhrl.env import grammar  # noqa: E402
 from jaxhrl.runs import cli
+from jaxhrl.teachers.mission import mission_choice
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,13 +176,12 @@ def main(argv=None) -> dict:
         cli.fail(str(err))
     states, sampling = sample_states(args.env_id, args.states, args.every, args.per_episode)
     oracle = np.array([c for _, c in states])
-    # BabyAI says "go to a red ball" as often as "the": the same goal.
-    mission = np.array([-1 if (i := grammar.parse(env.mission.replace(" a ", " the "))) is None else i
-                        for env, _ in states])
+    # What --teacher mission labels every state with: the mission's own goal.
+    mission = np.array([-1 if (i := mission_choice(env.mission)) is None else i for env, _ in states])
     prompt_kind = args.state if args.state == "areas" else ("verbose" if args.verbose_prompt else "compact")
     result = {"env": args.env_id, "states": len(states), "prompt": prompt_kind, "candidates": args.candidates,
-              **sampling, "mission_as_goal": agreement(mission, oracle)}
-    print(f"{len(states)} states from {sampling['episodes']} episodes; mission-as-goal exact "
+              **sampling, "mission_as_goal": agreement(mission, oracle)}  # = the mission teacher's
+    print(f"{len(states)} states from {sampling['episodes']} episodes; mission-as-goal (--teacher mission) exact "
           f"{result['mission_as_goal']['exact']:.2f}", file=sys.stderr)
     runs = [(f"embedded_{d}", "embedded", d) for d in decodes] if "embedded" in backends else []
     runs += [("openai", "openai", "grammar")] if "openai" in backends else []
