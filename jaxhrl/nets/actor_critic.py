@@ -180,34 +180,83 @@ class GridEncoder(nn.Module):
     acting: bool = False  # forward only (`route_planner.relax_until_converged`)
 
     @nn.compact
-    def __call__(self, image, goal):
+    def __call__(self, image, goal, goal_index=None, tables=None):
+        """``tables`` (acting only, with each frame's ``goal_index`` [B]): `cell_tables` of these
+        parameters, which replace the per-cell layers by a lookup."""
         image = image.astype(jnp.int32)
-        c = self.cfg.channels
-        scale, shift = jnp.split(nn.Dense(2 * c, name="film")(goal), 2, axis=-1)
-        bow, cell = nn.Dense(c, name="bow"), nn.Dense(c, name="cell")
-
-        def embed(ids):  # [B, ..., 3] ids -> [B, ..., c], conditioned on the goal
-            sizes = (NUM_OBJECT_IDS, NUM_COLOR_IDS, self.cfg.state_ids)
-            onehot = jnp.concatenate([jax.nn.one_hot(ids[..., i], n) for i, n in enumerate(sizes)], axis=-1)
-            x = nn.relu(bow(onehot) * (1.0 + scale[:, None, None]) + shift[:, None, None])
-            return nn.relu(cell(x))
-
         x, y, direction = agent_cell(image)
         window = egocentric_window(image, x, y, direction, self.cfg.window)
-        cells = embed(image)
+        if tables is None:
+            c = self.cfg.channels
+            scale, shift = jnp.split(nn.Dense(2 * c, name="film")(goal), 2, axis=-1)
+            bow, cell = nn.Dense(c, name="bow"), nn.Dense(c, name="cell")
+
+            def embed(ids):  # [B, ..., 3] ids -> [B, ..., c], conditioned on the goal
+                return _embed_cells(bow, cell, ids, scale, shift, self.cfg.state_ids)
+
+            cells, window_cells = embed(image), embed(window)
+        else:
+            rows = goal_index.reshape(-1)
+            cells = tables[0][rows[:, None, None], cell_ids(image, self.cfg.state_ids)]
+            window_cells = tables[0][rows[:, None, None], cell_ids(window, self.cfg.state_ids)]
         pooled = cells
         for i, features in enumerate(self.cfg.conv):
             pooled = nn.relu(Conv2x2(features)(pooled))
             if i < 2:
                 pooled = max_pool2(pooled)
         b = image.shape[0]
-        features = jnp.concatenate([pooled.reshape(b, -1), embed(window).reshape(b, -1),
+        features = jnp.concatenate([pooled.reshape(b, -1), window_cells.reshape(b, -1),
                                     jax.nn.one_hot(direction, 4)], -1)
         if not self.cfg.plan_steps:
             return features, None
         offsets = jnp.asarray(window_offsets(self.cfg.plan_radius))[direction]
         planner = RoutePlanner(self.cfg.plan_channels, self.cfg.plan_steps, self.cfg.plan_grad_steps, self.acting)
-        return features, planner(cells, jnp.stack([x, y], -1), offsets)
+        costs = None
+        if tables is not None:  # looked up straight into the relaxation's [W, H, B, C] layout
+            ids = jnp.transpose(cell_ids(image, self.cfg.state_ids), (1, 2, 0))
+            costs = tables[1][rows[None, None], ids], tables[2][rows[None, None], ids]
+        return features, planner(cells, jnp.stack([x, y], -1), offsets, costs)
+
+
+def _embed_cells(bow, cell, ids, scale, shift, state_ids: int):
+    """The grid encoder's per-cell layers: ids [B, S, S, 3] and the goal's FiLM ``scale`` and
+    ``shift`` [B, c] -> [B, S, S, c]: each cell's bag-of-words embedding (one Dense over its
+    concatenated one-hot ids), modulated by the goal, then a per-cell layer."""
+    sizes = (NUM_OBJECT_IDS, NUM_COLOR_IDS, state_ids)
+    onehot = jnp.concatenate([jax.nn.one_hot(ids[..., i], n) for i, n in enumerate(sizes)], axis=-1)
+    x = nn.relu(bow(onehot) * (1.0 + scale[:, None, None]) + shift[:, None, None])
+    return nn.relu(cell(x))
+
+
+def cell_tables(cfg: NetworkConfig, params, goals):
+    """For acting: the grid encoder's per-cell outputs for every goal of ``goals`` [U, G] (the
+    encodings of the goal table) and every (object, colour, state) triple a cell can hold, as
+    tables [U, N, c] of cell features, and [U, N, C] of the route planner's ending and entering
+    costs (None without a planner). A cell's features depend on its ids and the goal alone, so a
+    forward pass can look them up instead of computing them for every cell of every frame; the
+    tables are made by the same layers, so the looked-up values are the computed ones."""
+    encoder = params["params"]["GridEncoder_0"]
+    n = NUM_OBJECT_IDS * NUM_COLOR_IDS * cfg.state_ids
+    triples = jnp.stack(jnp.unravel_index(jnp.arange(n), (NUM_OBJECT_IDS, NUM_COLOR_IDS, cfg.state_ids)), -1)
+    c = cfg.channels
+    dense = lambda name, x, size, scope=encoder: nn.Dense(size).apply({"params": scope[name]}, x)  # noqa: E731
+    scale, shift = jnp.split(dense("film", goals, 2 * c), 2, axis=-1)
+    bow = lambda x: dense("bow", x, c)  # noqa: E731
+    cell = lambda x: dense("cell", x, c)  # noqa: E731
+    u = goals.shape[0]
+    ids = jnp.broadcast_to(triples[None, :, None], (u, n, 1, 3))  # one "row" of cells per goal
+    cells = _embed_cells(bow, cell, ids, scale, shift, cfg.state_ids)[:, :, 0]  # [U, N, c]
+    if not cfg.plan_steps:
+        return cells, None, None
+    planner = encoder["RoutePlanner_0"]
+    end = jax.nn.softplus(dense("end", cells, cfg.plan_channels, planner))
+    enter = jax.nn.softplus(dense("enter", cells, cfg.plan_channels, planner)) + 0.1
+    return cells, end, enter
+
+
+def cell_ids(ids, state_ids: int):
+    """[..., 3] cell ids -> [...] the index of the (object, colour, state) triple, as `cell_tables` rows."""
+    return (ids[..., 0] * NUM_COLOR_IDS + ids[..., 1]) * state_ids + ids[..., 2]
 
 
 AGENT_OBJECT_ID = 10  # minigrid's OBJECT_TO_IDX["agent"]
@@ -349,9 +398,10 @@ class ActorCritic(nn.Module):
     gradient needs (`route_planner.relax_until_converged`)."""
 
     @nn.compact
-    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset, goal=None):
+    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset, goal=None, tables=None):
         """``goal`` [T, B, G]: the goals' encodings, already computed (`encode_goals`), instead
-        of running the goal encoder over the table (the same numbers: it is what runs here)."""
+        of running the goal encoder over the table (the same numbers: it is what runs here).
+        ``tables``: the grid encoder's `cell_tables` for the goal table (acting, arch grid)."""
         t, b = image.shape[:2]
         if goal is None:
             goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
@@ -360,7 +410,8 @@ class ActorCritic(nn.Module):
         if self.cfg.arch == "bow_film":
             features = BowFilmEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
         elif self.cfg.arch == "grid":
-            features, plan = GridEncoder(self.cfg, self.acting)(frames, goal.reshape(t * b, -1))
+            features, plan = GridEncoder(self.cfg, self.acting)(frames, goal.reshape(t * b, -1),
+                                                                goal_index.reshape(-1), tables)
         else:
             features = ImageEncoder(self.cfg)(frames, goal.reshape(t * b, -1) if self.cfg.film else None)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan

@@ -71,9 +71,14 @@ def relax_until_converged(end, enter, steps: int):
     after every `SETTLE_CHECK` steps (a loop iteration costs about as much as a few steps on
     XLA:CPU). The distances are laid out [W, H, B * C] inside the loop: the neighbours' shifts
     then move whole rows and the minima run over long contiguous vectors."""
-    b, w, h, c = end.shape
-    to_rows = lambda x: jnp.transpose(x, (1, 2, 0, 3)).reshape(w, h, b * c)  # noqa: E731
-    end_r, enter_r = to_rows(end), to_rows(enter)
+    return settle(jnp.transpose(end, (1, 2, 0, 3)), jnp.transpose(enter, (1, 2, 0, 3)), steps)
+
+
+def settle(end, enter, steps: int):
+    """`relax_until_converged` of costs laid out [W, H, B, C] (as the acting network computes them,
+    so that no transposed copy of the costs is made): distances [B, W, H, C]."""
+    w, h, b, c = end.shape
+    end_r, enter_r = end.reshape(w, h, b * c), enter.reshape(w, h, b * c)
     chunk = SETTLE_CHECK if steps % SETTLE_CHECK == 0 else 1
 
     def step(dist):
@@ -126,19 +131,23 @@ class RoutePlanner(nn.Module):
     acting: bool = False  # no gradient needed: stop the relaxation once the map has settled
 
     @nn.compact
-    def __call__(self, cells, agent_xy, offsets):
-        # softplus keeps both costs positive; the +0.1 keeps every step of a route costing
-        # something, so a distance map cannot go flat. At the start, ending costs about 3 and
-        # varies by about 0.4 from cell to cell, and a step costs about 0.12: were the ending costs
-        # nearly the same everywhere, no route would be shorter than ending at once, and the
-        # entering costs would get no gradient at all.
-        spread = nn.initializers.variance_scaling(16.0, "fan_in", "truncated_normal")
-        end = jax.nn.softplus(nn.Dense(self.channels, kernel_init=spread,
-                                       bias_init=nn.initializers.constant(3.0), name="end")(cells))
-        enter = jax.nn.softplus(nn.Dense(self.channels, bias_init=nn.initializers.constant(-4.0),
-                                         name="enter")(cells)) + 0.1
-        dist = (relax_until_converged(end, enter, self.steps) if self.acting
-                else relax(end, enter, self.steps, self.grad_steps))
+    def __call__(self, cells, agent_xy, offsets, costs=None):
+        """``costs``: (ending, entering) costs already made, laid out [W, H, B, C] (acting, from
+        `actor_critic.cell_tables`); None: computed here from ``cells``."""
+        if costs is None:
+            # softplus keeps both costs positive; the +0.1 keeps every step of a route costing
+            # something, so a distance map cannot go flat. At the start, ending costs about 3 and
+            # varies by about 0.4 from cell to cell, and a step costs about 0.12: were the ending
+            # costs nearly the same everywhere, no route would be shorter than ending at once, and
+            # the entering costs would get no gradient at all.
+            spread = nn.initializers.variance_scaling(16.0, "fan_in", "truncated_normal")
+            end = jax.nn.softplus(nn.Dense(self.channels, kernel_init=spread,
+                                           bias_init=nn.initializers.constant(3.0), name="end")(cells))
+            enter = jax.nn.softplus(nn.Dense(self.channels, bias_init=nn.initializers.constant(-4.0),
+                                             name="enter")(cells)) + 0.1
+            dist = relax(end, enter, self.steps, self.grad_steps)
+        else:
+            dist = settle(*costs, self.steps)
         window = egocentric_readout(dist, agent_xy, offsets, self.acting)
         # tanh: what matters is which neighbour is nearer, not by how much a wall is.
-        return jnp.tanh(window).reshape(cells.shape[0], -1)
+        return jnp.tanh(window).reshape(agent_xy.shape[0], -1)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxhrl.env import grammar, vocab
-from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, encode_goals
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, cell_tables, encode_goals
 
 DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills" / "grid"
 GOAL_LEN = 8  # every grammar goal has at most 5 words
@@ -56,9 +56,10 @@ def make_skill_act(networks, acting: bool = True):
     differ, memory sizes may not): a host function of a few jitted calls.
 
     ``acting`` (the default) computes the same actions as the networks' training-time forward
-    pass with less work: each skill's 48 goal encodings are computed once per parameter tree
-    instead of on every call (the goal GRU over the whole table was a fixed cost of every call),
-    the route planner stops relaxing once its map has settled (`relax_until_converged`), and
+    pass with less work: each skill's 48 goal encodings, and for the whole-grid network the
+    per-cell layers' outputs for every goal and cell content (`actor_critic.cell_tables`), are
+    computed once per parameter tree instead of on every call, the route planner stops relaxing
+    once its map has settled (`relax_until_converged`), and
     every group's forward pass is dispatched before any result is read, so XLA can run them side
     by side. False: the training-time forward pass itself (the reference the tests compare with)."""
     goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
@@ -66,22 +67,27 @@ def make_skill_act(networks, acting: bool = True):
 
     def forward(network):
         memory = network.cfg.memory > 0
+        grid = network.cfg.arch == "grid"
 
         def run(params, goals, carry, image, choice, reset):
+            encodings, tables = (None, None) if goals is None else goals
             carry, logits, _ = network.apply(params, carry if memory else (), image[None], goal_tokens, goal_mask,
                                              choice[None].astype(jnp.int32), reset[None],
-                                             None if goals is None else goals[choice][None])
+                                             None if encodings is None else encodings[choice][None], tables)
             return (carry if memory else ()), logits[0]
 
-        encode = jax.jit(lambda params: encode_goals(network.cfg, params, goal_tokens, goal_mask))
-        return jax.jit(run), encode
+        def encode(params):
+            encodings = encode_goals(network.cfg, params, goal_tokens, goal_mask)
+            return encodings, cell_tables(network.cfg, params, encodings) if grid else None
+
+        return jax.jit(run), jax.jit(encode)
 
     compiled = {}  # one jitted forward per architecture: skills that share one share its compilations
     for network in networks:
         compiled.setdefault(network.cfg, forward(network))
     runs = [compiled[network.cfg][0] for network in networks]
     encoders = [compiled[network.cfg][1] for network in networks]
-    goal_cache: dict[int, tuple] = {}  # id(params) -> (params, goal encodings per skill)
+    goal_cache: dict[int, tuple] = {}  # id(params) -> (params, (goal encodings, cell tables) per skill)
 
     def goals_of(params):
         if not acting:

@@ -3,6 +3,7 @@
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -59,3 +60,25 @@ def test_shipped_skills_act_as_their_training_forward_pass_does(shipped, level):
             runner.set_choices(idx, choose(runner, idx))
         runner.step()
     assert calls == {"frames": 60, "differ": 0}
+
+
+def test_looked_up_cells_give_the_computed_logits_bit_for_bit(shipped):
+    """The acting network (goal encodings and cell tables made once) and the training-time
+    network give identical logits on real states, for batches of 1 to 16 frames."""
+    from jaxhrl.nets.actor_critic import cell_tables, encode_goals
+
+    tokens, mask = (jnp.asarray(a) for a in frozen._goal_table())
+    vec = VecEnv("BabyAI-GoToImpUnlock-v0", 16, lambda i, e: envs.train_seed(9, i, e), shipped.view, obs=shipped.obs)
+    image = vec.reset().image
+    rng = np.random.default_rng(0)
+    choice = rng.integers(0, len(frozen.SKILL_OF_CHOICE), 16).astype(np.int32)
+    reference, acting = ActorCritic(shipped.net), ActorCritic(shipped.net, acting=True)
+    for params in shipped.params:
+        goals = encode_goals(shipped.net, params, tokens, mask)
+        tables = cell_tables(shipped.net, params, goals)
+        for rows in (np.arange(16), np.arange(5, 9), np.arange(2), np.arange(1)):
+            want = reference.apply(params, (), image[rows][None], tokens, mask, choice[rows][None],
+                                   np.ones((1, len(rows)), bool))[1]
+            got = acting.apply(params, (), image[rows][None], tokens, mask, choice[rows][None],
+                               np.ones((1, len(rows)), bool), goals[choice[rows]][None], tables)[1]
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
