@@ -156,7 +156,7 @@ def main(args=None) -> dict:
     print(table(summary))
     figures = {t: {k: v for k, v in s.items() if k != "curves"} for t, s in summary.items()}
     (cfg.run_root / "results.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps({"env": cfg.env, **figures}))
+    cli.print_line({"env": cfg.env, **figures})
     return figures
 
 

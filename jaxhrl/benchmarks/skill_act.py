@@ -14,7 +14,6 @@ The last line is one JSON object of all figures.
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 import time
 
@@ -111,7 +110,7 @@ def main(args=None) -> dict:
         out[f"{mode}/act_cpu_ms"] = float(np.median(figs["act_cpu_ms"]))
     out["act_speedup"] = out["all_four/act_cpu_ms"] / out["grouped/act_cpu_ms"]
     out["fps_speedup"] = out["grouped/fps"] / out["all_four/fps"]
-    print(json.dumps(out))
+    cli.print_line(out)
     return out
 
 

@@ -13,7 +13,6 @@ in time). The last line is one JSON object.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 
 from jaxhrl.env import (
@@ -85,7 +84,7 @@ def main(argv=None) -> dict:
            **{k: result[k] for k in ("success_rate", *probes)}}
     rates = ", ".join(f"{name.replace('_', ' ')} {out[name]:.2f}" for name in probes)
     print(f"{env_id}: success {out['success_rate']:.2f}, {rates} ({args.episodes} episodes)")
-    print(json.dumps(out))
+    cli.print_line(out)
     return out
 
 

@@ -154,7 +154,7 @@ def main(args=None) -> dict:
     result = {"env": cfg.env, "skill": cfg.skill, "cpu_seconds": cfg.cpu_seconds,
               "candidates": {k: {f: v for f, v in d.items() if f != "curve"} for k, d in summary.items()},
               "plot": str(cfg.run_root / "pilot.png")}
-    print(json.dumps(result))
+    cli.print_line(result)
     return result
 
 

@@ -12,7 +12,6 @@ GoToObjMazeOpen needs only goto and pickup (every door is open). The last line i
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 
 from jaxhrl.env import grammar
@@ -67,7 +66,7 @@ def main(argv=None) -> dict:
         cells = [f"{commanded[f'BabyAI-{n}-v0']:15.3f}" if f"BabyAI-{n}-v0" in commanded else f"{'-':>15s}"
                  for n in names]
         print(f"{skill:8s} {hardest:38s} {result[skill]['level']:6.3f} " + " ".join(cells), flush=True)
-    print(json.dumps(result))
+    cli.print_line(result)
     return result
 
 

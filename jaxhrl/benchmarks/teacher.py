@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import os
 import sys
 import tempfile
@@ -192,7 +191,7 @@ def main(argv=None) -> dict:
         print(f"{label:17s} exact {r['exact']:.2f} skill {r['skill']:.2f} color {r['color']:.2f} type "
               f"{r['type']:.2f} invalid {r['invalid_rate']:.2f} p50 {r['latency_p50']:.2f}s p95 "
               f"{r['latency_p95']:.2f}s tokens {r['prompt_tokens']:.0f} hit {r['cache_hit_rate']:.2f}", flush=True)
-    print(json.dumps(result))
+    cli.print_line(result)
     return result
 
 

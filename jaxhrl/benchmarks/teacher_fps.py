@@ -11,7 +11,6 @@ another host. The last line is one JSON object of all figures.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import pathlib
 import subprocess
@@ -75,7 +74,7 @@ def main(args=None) -> dict:
         if mode in out and "none" in out:
             out[f"{mode}_fps_ratio"] = out[mode]["fps"] / out["none"]["fps"]
     out["load_after"] = os.getloadavg()[0]
-    print(json.dumps(out))
+    cli.print_line(out)
     return out
 
 

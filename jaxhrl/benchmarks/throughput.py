@@ -11,7 +11,6 @@ object with every figure.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import pathlib
 import platform
@@ -197,7 +196,7 @@ def main(argv=None) -> dict:
           f"({result['fast_obs_speedup']:.1f}x); training frames/s: minigrid obs {med['minigrid_train_frames_per_s']:.0f}, "
           f"fast {med['train_frames_per_s']:.0f}, fast+overlap {med['overlap_train_frames_per_s']:.0f}; "
           f"learner alone {med['learner_frames_per_s']:.0f}")
-    print(json.dumps(result))
+    cli.print_line(result)
     return result
 
 
