@@ -31,7 +31,7 @@ from minigrid.utils import baby_ai_bot as bab
 from jaxhrl.env import envs, grammar
 from jaxhrl.env.bot import BotTimeout, FastBabyAIBot, time_limit
 from jaxhrl.env.reachability import achievable_goals, known_region
-from jaxhrl.teachers.base import lookup_in
+from jaxhrl.teachers.immediate import ImmediateTeacher
 
 BOT_TIME_LIMIT = 2.0  # seconds per decision: a replan takes ~20 ms, 10x more on a crowded CPU
 
@@ -208,7 +208,7 @@ def state_key(env) -> int:
     return int(np.frombuffer(digest.digest(), np.int64)[0])
 
 
-class BotTeacher:
+class BotTeacher(ImmediateTeacher):
     """The oracle behind the `jaxhrl.teacher.Teacher` interface: labels are computed at once, in
     the caller's thread (milliseconds; the bot's guard needs the main thread's SIGALRM).
 
@@ -228,15 +228,9 @@ class BotTeacher:
         if not 0.0 <= accuracy <= 1.0:
             raise ValueError(f"bot accuracy must be in [0, 1], got {accuracy}")
         self.time_limit_s, self.accuracy, self.seed = time_limit_s, accuracy, seed
-        self._store = None
-        if label_path is not None:
-            from jaxhrl.teachers.store import LabelStore
-
-            # The seed draws the dial's random labels: the oracle's own do not depend on it.
-            identity = f"bot|accuracy={accuracy}" + (f"|seed={seed}" if accuracy < 1 else "")
-            self._store = LabelStore(label_path, identity)
-        self._labels: dict[int, int] = {} if self._store is None else self._store.load()
-        self._counts = {"queries": 0, "hits": 0, "no_answer": 0, "random": 0}
+        # The seed draws the dial's random labels: the oracle's own do not depend on it.
+        identity = f"bot|accuracy={accuracy}" + (f"|seed={seed}" if accuracy < 1 else "")
+        super().__init__(identity, label_path, ("random",))
 
     def _noisy(self, env, key: int, choice: int | None) -> int | None:
         if choice is None or self.accuracy >= 1.0:
@@ -250,30 +244,12 @@ class BotTeacher:
         legal = present_choices(env) or list(range(grammar.NUM_CHOICES))
         return int(rng.choice(legal))
 
-    def observe(self, env, query: bool = True) -> int:
-        key = state_key(env)
-        if key in self._labels:
-            self._counts["hits"] += 1
-        elif query:
-            self._counts["queries"] += 1
-            choice = self._noisy(env, key, bot_choice(env, self.time_limit_s))
-            self._counts["no_answer"] += choice is None
-            self._labels[key] = label = -1 if choice is None else choice
-            if self._store is not None:
-                self._store.put(key, label, "", "", env.unwrapped.mission, 0.0)
-        return key
+    def state_key(self, env) -> int:
+        return state_key(env)
 
-    def lookup(self, keys):
-        return lookup_in(self._labels, keys)
+    def choose(self, env, key: int) -> int | None:
+        return self._noisy(env, key, bot_choice(env, self.time_limit_s))
 
     def ask(self, env, timeout: float | None = None) -> int | None:
         choice = bot_choice(env, self.time_limit_s if timeout is None else timeout)
         return self._noisy(env, state_key(env), choice)
-
-    def stats(self) -> dict[str, float]:
-        return {f"teacher/{k}": float(v) for k, v in self._counts.items()} | {
-            "teacher/labels": float(len(self._labels))}
-
-    def close(self) -> None:
-        if self._store is not None:
-            self._store.close()

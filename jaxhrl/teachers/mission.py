@@ -13,7 +13,7 @@ from __future__ import annotations
 import pathlib
 
 from jaxhrl.env import grammar
-from jaxhrl.teachers.base import lookup_in
+from jaxhrl.teachers.immediate import ImmediateTeacher
 
 MISSION_LABEL_FILE = "mission_labels.sqlite"
 
@@ -23,50 +23,25 @@ def mission_choice(mission: str) -> int | None:
     return grammar.parse(mission.replace(" a ", " the "))
 
 
-class MissionTeacher:
-    """`teachers.base.Teacher` whose label of a state is `mission_choice` of its mission. Labels
-    are kept in a label file, as the oracle's are, so a resumed run knows the labels of the states
-    in its replay (they are looked up by state key)."""
+class MissionTeacher(ImmediateTeacher):
+    """`teachers.base.Teacher` whose label of a state is `mission_choice` of its mission, kept in a
+    label file as the oracle's are."""
 
     name = "mission"
 
     def __init__(self, label_path: str | None = None):
-        self._store = None
-        if label_path is not None:
-            from jaxhrl.teachers.store import LabelStore
+        super().__init__("mission", label_path)
 
-            self._store = LabelStore(label_path, "mission")
-        self._labels: dict[int, int] = {} if self._store is None else self._store.load()
-        self._counts = {"queries": 0, "hits": 0, "no_answer": 0}
-
-    def observe(self, env, query: bool = True) -> int:
+    def state_key(self, env) -> int:
         from jaxhrl.teachers.bot import state_key
 
-        key = state_key(env)
-        if key in self._labels:
-            self._counts["hits"] += 1
-        elif query:
-            self._counts["queries"] += 1
-            choice = mission_choice(env.unwrapped.mission)
-            self._counts["no_answer"] += choice is None
-            self._labels[key] = label = -1 if choice is None else choice
-            if self._store is not None:
-                self._store.put(key, label, "", "", env.unwrapped.mission, 0.0)
-        return key
+        return state_key(env)
 
-    def lookup(self, keys):
-        return lookup_in(self._labels, keys)
+    def choose(self, env, key: int) -> int | None:
+        return mission_choice(env.unwrapped.mission)
 
     def ask(self, env, timeout: float | None = None) -> int | None:
         return mission_choice(env.unwrapped.mission)
-
-    def stats(self) -> dict[str, float]:
-        return {f"teacher/{k}": float(v) for k, v in self._counts.items()} | {
-            "teacher/labels": float(len(self._labels))}
-
-    def close(self) -> None:
-        if self._store is not None:
-            self._store.close()
 
 
 def make_mission_teacher(run_dir) -> MissionTeacher:
