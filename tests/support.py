@@ -71,3 +71,21 @@ def last_line(stdout: str) -> dict:
     import json
 
     return json.loads(stdout.strip().splitlines()[-1], parse_constant=_no_constant)
+
+
+def oracle_choices_along_bot_play(env, steps: int = 300):
+    """(distinct consecutive bot-oracle choices, final reward) while the stock BabyAI bot plays
+    ``env``'s mission from its current state (reward 0 if it has not finished in ``steps``)."""
+    from minigrid.utils.baby_ai_bot import BabyAIBot
+
+    from jaxhrl.teachers import bot as bot_oracle
+
+    bot, seen = BabyAIBot(env), []
+    for _ in range(steps):
+        choice = bot_oracle.bot_choice(env)
+        if choice is not None and (not seen or seen[-1] != choice):
+            seen.append(choice)
+        _, reward, terminated, truncated, _ = env.step(bot.replan())
+        if terminated or truncated:
+            return seen, reward
+    return seen, 0.0

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from support import oracle_choices_along_bot_play
 from minigrid.utils.baby_ai_bot import BabyAIBot
 
 from jaxhrl.env import envs, grammar
@@ -32,15 +33,7 @@ def _bot_episode_choices(env_id, seed, steps=400):
     """Distinct consecutive oracle choices along the bot's own trajectory."""
     env = envs.make_env(env_id)
     envs.quiet_reset(env, seed)
-    bot, seen = BabyAIBot(env), []
-    for _ in range(steps):
-        choice = bot_oracle.bot_choice(env)
-        if choice is not None and (not seen or seen[-1] != choice):
-            seen.append(choice)
-        _, reward, terminated, truncated, _ = env.step(bot.replan())
-        if terminated or truncated:
-            return env, seen, reward
-    return env, seen, 0.0
+    return (env, *oracle_choices_along_bot_play(env, steps))
 
 
 def test_bot_oracle_plans_key_unlock_then_goal_in_gotoimpunlock():

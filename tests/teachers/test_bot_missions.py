@@ -2,8 +2,8 @@
 Y", "X after you Y" and "X and Y", and plans door goals with the doors as they are."""
 
 import pytest
+from support import oracle_choices_along_bot_play
 from minigrid.envs.babyai.core.verifier import AndInstr, BeforeInstr, GoToInstr, ObjDesc, OpenInstr
-from minigrid.utils.baby_ai_bot import BabyAIBot
 
 from jaxhrl.env import envs, grammar
 from jaxhrl.teachers import bot as bot_oracle
@@ -20,16 +20,7 @@ def _reset(env_id, words):
 
 
 def _play(env, steps=300):
-    """Distinct consecutive oracle choices while the stock bot plays the whole mission; reward."""
-    bot, seen = BabyAIBot(env), []
-    for _ in range(steps):
-        choice = bot_oracle.bot_choice(env)
-        if choice is not None and (not seen or seen[-1] != choice):
-            seen.append(choice)
-        _, reward, terminated, truncated, _ = env.step(bot.replan())
-        if terminated or truncated:
-            return seen, reward
-    return seen, 0.0
+    return oracle_choices_along_bot_play(env, steps)
 
 
 def _doors(mission: str, after: bool) -> list[str]:
