@@ -81,9 +81,12 @@ class GroundedHead(nn.Module):
         match = ((grid[..., 0:1] == things[:, 0]) & (grid[..., 1:2] == things[:, 1])).astype(x.dtype)  # [B, W, H, 24]
         count = match.sum(axis=(1, 2))[:, thing_of_choice]  # [B, 48]
         pooled = jnp.einsum("bwhk,bwhc->bkc", match, x)[:, thing_of_choice] / jnp.maximum(count, 1.0)[..., None]
-        carried = (grid[..., 4:5] == kinds) & (grid[..., 5:6] == colors)  # only the agent's cell is non-zero
-        key = (grid[..., 4:5] == OBJECT_TO_IDX["key"]) & (grid[..., 5:6] == colors)
-        extra = jnp.stack([count > 0, carried.any(axis=(1, 2)), key.any(axis=(1, 2))], -1).astype(x.dtype)
+        # What is carried is written at the agent's cell only (zeros elsewhere, and type 0 is
+        # no object): the grid's largest carried ids are the carried object's.
+        carried_type, carried_colour = grid[..., 4].max(axis=(1, 2))[:, None], grid[..., 5].max(axis=(1, 2))[:, None]
+        carried = (carried_type == kinds) & (carried_colour == colors)
+        key = (carried_type == OBJECT_TO_IDX["key"]) & (carried_colour == colors)
+        extra = jnp.stack([count > 0, carried, key], -1).astype(x.dtype)
         skill = jnp.broadcast_to(jax.nn.one_hot(skills, len(grammar.SKILLS)), (*count.shape, len(grammar.SKILLS)))
         context = nn.relu(nn.Dense(self.units, name="context")(features))[:, None]
         per_choice = nn.Dense(self.units, name="choice")(jnp.concatenate([pooled, extra, skill], -1))
