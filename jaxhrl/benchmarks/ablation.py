@@ -7,6 +7,8 @@ Example: python benchmarks/ablation.py --frames 1000000 --seeds 1 2 3 --jobs 2
 Teacher quality sweep: a teacher ``bot@P`` is the bot oracle right with probability P (otherwise
 a random goal naming an object on the grid; train/planner.py --bot-accuracy P):
   python benchmarks/ablation.py --teachers none bot@1.0 bot@0.8 bot@0.6 bot@0.4 --frames 200000
+How the labels reach the DQN (train/planner.py --advice): an arm ``TEACHER+ADVICE``, e.g.
+  python benchmarks/ablation.py --teachers none mission mission+q-filter mission+select --frames 500000
 Each (teacher, seed) is a train/planner.py run folder under --run-root; a finished run is not run
 again and a killed one resumes, so the command can simply be repeated. The last line is one JSON
 object of all figures.
@@ -33,7 +35,8 @@ PAPER = {"none": "pure DQN ~0.11", "llm": "LLM+DQN ~0.13-0.17", "bot": "-"}  # r
 class AblationConfig:
     env: str = "BabyAI-GoToImpUnlock-v0"
     teachers: tuple[str, ...] = ("none", "llm", "bot")
-    """Arms: none, llm, bot, or bot@P (the bot oracle right with probability P in [0, 1])."""
+    """Arms: none, llm, bot, mission, or bot@P (the bot oracle right with probability P in [0, 1]),
+    each optionally +ADVICE (direct, q-filter, select: train/planner.py --advice)."""
     seeds: tuple[int, ...] = (1, 2, 3)
     frames: int = 1_000_000
     """Frame budget of every run."""
@@ -46,20 +49,30 @@ class AblationConfig:
     """Further train/planner.py flags for every run, as one string, e.g. --extra="--bonus 0.3"."""
 
 
+TEACHERS = ("none", "llm", "bot", "mission")
+ADVICE = ("direct", "q-filter", "select")
+
+
 def arm_args(arm: str) -> tuple[str, ...]:
-    """train/planner.py flags of an arm: ``bot@0.8`` -> --teacher bot --bot-accuracy 0.8."""
+    """train/planner.py flags of an arm: ``bot@0.8+q-filter`` -> --teacher bot --bot-accuracy 0.8
+    --advice q-filter."""
+    arm, _, advice = arm.partition("+")
     teacher, _, accuracy = arm.partition("@")
-    return ("--teacher", teacher) + (("--bot-accuracy", accuracy) if accuracy else ())
+    return (("--teacher", teacher) + (("--bot-accuracy", accuracy) if accuracy else ())
+            + (("--advice", advice) if advice else ()))
 
 
 def arm_dir(arm: str) -> str:
-    return arm.replace("@", "-p")
+    return arm.replace("@", "-p").replace("+", "-")
 
 
 def check_arm(arm: str) -> bool:
+    arm, plus, advice = arm.partition("+")
+    if plus and (advice not in ADVICE or arm.startswith("none")):
+        return False
     teacher, at, accuracy = arm.partition("@")
     if not at:
-        return teacher in ("none", "llm", "bot")
+        return teacher in TEACHERS
     try:
         return teacher == "bot" and 0.0 <= float(accuracy) <= 1.0
     except ValueError:
@@ -144,7 +157,8 @@ def main(args=None) -> dict:
     if cfg.frames <= 0 or cfg.jobs <= 0 or not cfg.seeds:
         cli.fail("--frames and --jobs must be positive and --seeds non-empty")
     if not cfg.teachers or not all(check_arm(t) for t in cfg.teachers):
-        cli.fail(f"--teachers must be among none, llm, bot, bot@P (P in [0, 1]); got {' '.join(cfg.teachers)}")
+        cli.fail("--teachers must be among none, llm, bot, mission, bot@P (P in [0, 1]), each but none optionally "
+                 f"+direct, +q-filter or +select; got {' '.join(cfg.teachers)}")
     cfg.run_root.mkdir(parents=True, exist_ok=True)
     jobs = [_job(cfg, t, s) for s in cfg.seeds for t in cfg.teachers]
     with tqdm.tqdm(total=len(jobs), desc="runs") as bar:

@@ -26,3 +26,21 @@ def test_the_summary_gives_each_arm_its_mean_and_bootstrap_interval(tmp_path):
     assert f"| bot@0.6 | 3 | 512 | 0.700 [{lo:.3f}, {hi:.3f}] |" in table
     ablation.plot(summary, tmp_path / "ablation.png", cfg.env)
     assert (tmp_path / "ablation.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("arm, flags, folder", [
+    ("mission", ("--teacher", "mission"), "mission"),
+    ("mission+q-filter", ("--teacher", "mission", "--advice", "q-filter"), "mission-q-filter"),
+    ("bot@0.6+select", ("--teacher", "bot", "--bot-accuracy", "0.6", "--advice", "select"), "bot-p0.6-select"),
+])
+def test_an_arm_names_its_teacher_and_how_its_labels_reach_the_dqn(arm, flags, folder):
+    from jaxhrl.benchmarks import ablation
+
+    assert ablation.check_arm(arm) and ablation.arm_args(arm) == flags and ablation.arm_dir(arm) == folder
+
+
+@pytest.mark.parametrize("arm", ["none+q-filter", "mission+shout", "bot@2", "oracle"])
+def test_arms_outside_the_grammar_are_refused(arm):
+    from jaxhrl.benchmarks import ablation
+
+    assert not ablation.check_arm(arm)
