@@ -32,7 +32,7 @@ from jaxhrl.planner.timing import Stopwatch
 from jaxhrl.runs import config as run_config
 from jaxhrl.runs.checkpoint import Checkpointer
 from jaxhrl.runs.scaffold import Run
-from jaxhrl.skills.frozen import load_skills
+from jaxhrl.skills.frozen import SKILL_OF_CHOICE, load_skills
 from jaxhrl.teachers.base import make_teacher
 from jaxhrl.teachers.bot import bot_choice
 
@@ -197,6 +197,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
     # parameters that are exactly one frame behind the transitions (DQN is off-policy anyway).
     worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dqn-update")
     work, credit = [], 0.0
+    _compile_batch_sizes(runner, q_values, learner.state.params, cfg.mask_absent)
     try:
         while frames < cfg.frames:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
@@ -275,6 +276,22 @@ def train(cfg: PlannerTrainConfig) -> dict:
         if teaching.teacher is not None:
             teaching.teacher.close()
     return last or run.last_line()  # nothing done: a resumed, finished run reports its last line
+
+
+def _compile_batch_sizes(runner, q_values, params, mask_absent) -> None:
+    """Compile the skills' forward pass and the Q network for every batch size the loop will use
+    before it starts (one env group or decision batch of each padded size), so that no compile
+    lands inside a log interval's timing. Nothing is stepped and no random state is used."""
+    n = runner.vec.num_envs
+    sizes = [1 << k for k in range(n.bit_length()) if 1 << k <= n]
+    skills, image, key = runner.skills, runner.skill_obs.image, jax.random.key(0)
+    for skill in range(len(grammar.SKILLS)):
+        choice = int(np.flatnonzero(SKILL_OF_CHOICE == skill)[0])
+        for size in sizes:
+            skills.act(runner.skill_params, skills.initial_carry(size), image[:size], np.full(size, choice, np.int32),
+                       np.ones(size, bool), key, runner.greedy)
+    for size in sizes:
+        greedy_choices(runner, q_values, params, mask_absent, np.arange(size))
 
 
 def _greedy(runner, idx, q_values, learner, selector, mask_absent):
