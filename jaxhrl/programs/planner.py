@@ -52,7 +52,11 @@ def validate(cfg):
         raise cli.UsageError(str(err)) from None
     cli.check_ranges(cfg)
     if not fixed and cfg.explore_advice > 0 and cfg.teacher == "none":
-        raise cli.UsageError("--explore-advice needs a teacher (--teacher llm or bot): the advisor learns its labels")
+        raise cli.UsageError("--explore-advice needs a teacher (--teacher llm, bot or mission): the advisor learns "
+                             "its labels")
+    if not fixed and cfg.advice != "direct" and cfg.teacher == "none":
+        raise cli.UsageError(f"--advice {cfg.advice} needs a teacher (--teacher llm, bot or mission): it decides "
+                             "where labels count")
     if not fixed and cfg.dqn.warmup > cfg.dqn.buffer_size:
         raise cli.UsageError(f"--dqn.warmup {cfg.dqn.warmup} exceeds --dqn.buffer-size {cfg.dqn.buffer_size}: "
                              "no gradient step would ever run")

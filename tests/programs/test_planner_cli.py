@@ -92,6 +92,9 @@ BAD = [
     (["--skills-dir", "/nonexistent"], "skills-dir"),
     (["--llm.backend", "openai"], "base-url"),
     (["--llm.model-path", "/nonexistent.gguf"], "model-path"),
+    (["--teacher", "none", "--advice", "q-filter"], "needs a teacher"),
+    (["--teacher", "mission", "--advice", "trust"], "trust"),
+    (["--teacher", "mission", "--advice", "q-filter", "--filter-delta", "-0.1"], "filter"),
 ]
 
 
