@@ -160,6 +160,13 @@ def main(argv=None) -> dict:
         cli.fail("the openai backend needs --base-url and --model")
     if args.model_path and not os.path.isfile(args.model_path):
         cli.fail(f"--model-path {args.model_path}: no such file")
+    if args.model_path:
+        from jaxhrl.teachers import gguf
+
+        try:
+            gguf.check(args.model_path)  # llama.cpp would fail only once loading, with a traceback
+        except (OSError, gguf.NotGGUF) as err:
+            cli.fail(f"--model-path {args.model_path}: {err}")
     if min(args.states, args.every, args.per_episode) <= 0:
         cli.fail("--states, --every and --per-episode must be positive")
     decodes = [d for d in args.decodes.split(",") if d]

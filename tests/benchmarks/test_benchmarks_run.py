@@ -108,3 +108,11 @@ def test_figure4_quick_with_the_embedded_llm_methods(tmp_path):
                  "--run-root", tmp_path)
     assert set(line[level]) == {"llm-dqn", "llm"}
     assert line[level]["llm-dqn"]["frames"] == 256 and line[level]["llm"]["episodes"] == 1
+
+
+def test_the_teacher_benchmark_refuses_a_model_file_that_is_not_gguf(tmp_path):
+    bad = tmp_path / "model.gguf"
+    bad.write_text("not a model")
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "teacher.py"), "--model-path", str(bad), "--states", "2"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and "GGUF" in done.stderr
