@@ -16,7 +16,7 @@ from jaxhrl.planner import dqn
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.options import OptionRunner, present_choices
 from jaxhrl.planner.replay import NStep, ReplayBuffer
-from jaxhrl.planner.training import bonus_scale, margin_scale, teacher_heard
+from jaxhrl.planner.teaching import bonus_scale, margin_scale, teacher_heard
 from jaxhrl.planner.transitions import OptionEnd, PlannerObs
 from jaxhrl.skills.frozen import load_skills
 from jaxhrl.teachers import bot as bot_oracle

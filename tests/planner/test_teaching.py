@@ -10,7 +10,7 @@ import numpy as np
 from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
 from jaxhrl.planner.config import PlannerTrainConfig
-from jaxhrl.planner.training import _Teaching
+from jaxhrl.planner.teaching import Teaching as _Teaching
 from jaxhrl.teachers import prompt
 from jaxhrl.teachers.backends import Completion
 from jaxhrl.teachers.cache import LLMConfig, LLMTeacher
