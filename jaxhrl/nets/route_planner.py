@@ -1,6 +1,6 @@
 """A learned route planner for the whole-grid skill network: value iteration in min-plus form.
 
-The whole-grid encoder (`actor_critic.GridEncoder`) sees every cell, but it reads the grid
+The whole-grid encoder (`grid_encoder.GridEncoder`) sees every cell, but it reads the grid
 through pooled convolutions and an MLP, and on a 3x3-room grid its failures are routes: it heads
 for a doorway whose far side a ball blocks, or for the room that is nearest as the crow flies,
 and turns on the spot. Following a shortest route takes as many steps of reasoning as the route
@@ -100,7 +100,7 @@ def settle(end, enter, steps: int):
 
 def egocentric_readout(dist, agent_xy, offsets, acting: bool = False):
     """Distances [B, W, H, C] read at the egocentric window cells ``agent_xy`` [B, 2] +
-    ``offsets`` [B, S, S, 2] (heading-rotated, `actor_critic.window_offsets`), minus the distance
+    ``offsets`` [B, S, S, 2] (heading-rotated, `grid_encoder.window_offsets`), minus the distance
     at the agent's own cell: [B, S, S, C], 0 beyond the grid. A one-hot matrix product rather
     than a gather, so that its gradient is a product too (a gather's is slow on XLA:CPU).
     ``acting``: a gather after all (no gradient is needed; the product's one non-zero term is
@@ -133,7 +133,7 @@ class RoutePlanner(nn.Module):
     @nn.compact
     def __call__(self, cells, agent_xy, offsets, costs=None):
         """``costs``: (ending, entering) costs already made, laid out [W, H, B, C] (acting, from
-        `actor_critic.cell_tables`); None: computed here from ``cells``."""
+        `grid_encoder.cell_tables`); None: computed here from ``cells``."""
         if costs is None:
             # softplus keeps both costs positive; the +0.1 keeps every step of a route costing
             # something, so a distance map cannot go flat. At the start, ending costs about 3 and

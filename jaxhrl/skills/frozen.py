@@ -20,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxhrl.env import grammar, vocab
-from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, cell_tables, encode_goals
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, encode_goals
+from jaxhrl.nets.grid_encoder import cell_tables
 
 DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills" / "grid"
 GOAL_LEN = 8  # every grammar goal has at most 5 words
@@ -57,7 +58,7 @@ def make_skill_act(networks, acting: bool = True):
 
     ``acting`` (the default) computes the same actions as the networks' training-time forward
     pass with less work: each skill's 48 goal encodings, and for the whole-grid network the
-    per-cell layers' outputs for every goal and cell content (`actor_critic.cell_tables`), are
+    per-cell layers' outputs for every goal and cell content (`grid_encoder.cell_tables`), are
     computed once per parameter tree instead of on every call, the route planner stops relaxing
     once its map has settled (`relax_until_converged`), and
     every group's forward pass is dispatched before any result is read, so XLA can run them side

@@ -44,7 +44,7 @@ def test_planner_net_gives_one_q_value_per_choice():
 
 
 def test_bow_film_features_depend_on_the_goal_and_on_every_cell():
-    from jaxhrl.nets.actor_critic import BowFilmEncoder
+    from jaxhrl.nets.encoders import BowFilmEncoder
 
     cfg = dataclasses.replace(SMALL, arch="bow_film", channels=8)
     enc = BowFilmEncoder(cfg)
@@ -60,7 +60,7 @@ def test_bow_film_features_depend_on_the_goal_and_on_every_cell():
 
 
 def test_conv3x3_is_a_same_padded_convolution():
-    from jaxhrl.nets.actor_critic import Conv3x3
+    from jaxhrl.nets.layers import Conv3x3
 
     conv = Conv3x3(5)
     x = jax.random.normal(jax.random.key(0), (2, 6, 7, 3))

@@ -6,7 +6,8 @@ import pytest
 from conftest import TINY_NET, VIEW
 from support import grid_images
 
-from jaxhrl.nets.actor_critic import ActorCritic, Conv2x2, GoalEncoder, ResetLSTM, max_pool2
+from jaxhrl.nets.actor_critic import ActorCritic, GoalEncoder, ResetLSTM
+from jaxhrl.nets.layers import Conv2x2, max_pool2
 
 
 def test_conv2x2_patches_equal_a_valid_convolution():
@@ -136,7 +137,8 @@ def test_hoisted_lstm_equals_flax_optimized_lstm_cell_with_its_parameters():
 
 def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_heading():
     from jaxhrl.env import envs
-    from jaxhrl.nets.actor_critic import GridEncoder, NetworkConfig
+    from jaxhrl.nets.grid_encoder import GridEncoder
+    from jaxhrl.nets.layers import NetworkConfig
 
     cfg = NetworkConfig(arch="grid", memory=0, conv=(8, 8, 8), channels=8, goal=16, word_embed=8, head=16,
                         state_ids=envs.GRID_STATE_IDS)
@@ -167,7 +169,7 @@ def test_grid_network_without_memory_passes_an_empty_carry_and_reads_the_agents_
 
 
 def test_egocentric_window_is_centred_on_the_agent_and_turns_with_it():
-    from jaxhrl.nets.actor_critic import agent_cell, egocentric_window
+    from jaxhrl.nets.grid_encoder import agent_cell, egocentric_window
 
     grid = np.zeros((1, 9, 9, 3), np.uint8)
     grid[..., 0] = 1  # empty

@@ -9,7 +9,8 @@ import pytest
 from support import grid_images
 
 from jaxhrl.env import envs, route
-from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, window_offsets
+from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM
+from jaxhrl.nets.grid_encoder import window_offsets
 from jaxhrl.nets import route_planner
 from jaxhrl.nets.route_planner import egocentric_readout, relax
 from jaxhrl.skills.training import with_added_modules

@@ -65,7 +65,8 @@ def test_shipped_skills_act_as_their_training_forward_pass_does(shipped, level):
 def test_looked_up_cells_give_the_computed_logits_bit_for_bit(shipped):
     """The acting network (goal encodings and cell tables made once) and the training-time
     network give identical logits on real states, for batches of 1 to 16 frames."""
-    from jaxhrl.nets.actor_critic import cell_tables, encode_goals
+    from jaxhrl.nets.actor_critic import encode_goals
+    from jaxhrl.nets.grid_encoder import cell_tables
 
     tokens, mask = (jnp.asarray(a) for a in frozen._goal_table())
     vec = VecEnv("BabyAI-GoToImpUnlock-v0", 16, lambda i, e: envs.train_seed(9, i, e), shipped.view, obs=shipped.obs)
