@@ -34,7 +34,7 @@ from jaxhrl.runs import config as run_config
 from jaxhrl.runs.checkpoint import Checkpointer
 from jaxhrl.runs.scaffold import Run
 from jaxhrl.skills.frozen import SKILL_OF_CHOICE, load_skills
-from jaxhrl.teachers.base import make_teacher
+from jaxhrl.teachers.factory import make_teacher
 
 def train(cfg: PlannerTrainConfig) -> dict:
     """Train until ``cfg.frames``; returns the last metrics line."""

@@ -115,7 +115,7 @@ def evaluate_fixed_planner(cfg: FixedPlannerConfig) -> dict:
     from jaxhrl.planner import evaluation
     from jaxhrl.skills.frozen import load_skills
     from jaxhrl.teachers.backends import EndOfInput
-    from jaxhrl.teachers.base import make_teacher
+    from jaxhrl.teachers.factory import make_teacher
 
     skills = load_skills(cfg.skills_dir, cfg.skill_temperature)
     max_option_frames = cfg.max_option_frames

@@ -23,13 +23,9 @@ the loop looks them up with ``getattr`` and skips them when absent (the bot answ
 
 from __future__ import annotations
 
-import pathlib
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from jaxhrl.teachers.cache import LLMConfig
 
 
 class Teacher(Protocol):
@@ -53,28 +49,3 @@ def lookup_in(table: dict[int, int], keys: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 BOT_LABEL_FILE = "bot_labels.sqlite"  # the bot oracle's labels in the run folder
-
-
-def make_teacher(kind: str, llm: LLMConfig, run_dir: pathlib.Path, bot_accuracy: float = 1.0, seed: int = 0):
-    """The teacher ``kind``: None, the mission's own goal (`teachers.mission`), the bot oracle (right with probability ``bot_accuracy``,
-    otherwise a random goal seeded by ``seed``), or the LLM (or a human, through the same label
-    cache), with its labels kept in ``run_dir``."""
-    if kind == "none":
-        return None
-    if kind == "mission":
-        from jaxhrl.teachers.mission import make_mission_teacher
-
-        return make_mission_teacher(run_dir)
-    if kind == "bot":
-        from jaxhrl.teachers.bot import BotTeacher
-
-        pathlib.Path(run_dir).mkdir(parents=True, exist_ok=True)
-        return BotTeacher(accuracy=bot_accuracy, seed=seed, label_path=str(pathlib.Path(run_dir) / BOT_LABEL_FILE))
-    from jaxhrl.teachers.cache import make_llm_teacher
-
-    if kind == "human":
-        return make_llm_teacher(str(run_dir), "human", llm, render_dir=str(run_dir / "human"))
-    if llm.backend == "openai":
-        return make_llm_teacher(str(run_dir), "openai", llm, base_url=llm.base_url, model=llm.model,
-                                structured=llm.structured, api_key_env=llm.api_key_env)
-    return make_llm_teacher(str(run_dir), "embedded", llm, n_threads=llm.threads, model_path=llm.model_path)

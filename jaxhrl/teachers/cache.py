@@ -30,7 +30,9 @@ from typing import Literal
 import numpy as np
 
 from jaxhrl.teachers import prompt
-from jaxhrl.teachers.backends import BackendTimeout, RateLimited, make_backend
+from jaxhrl.teachers.backends import EmbeddedBackend, HumanBackend, OpenAIBackend
+from jaxhrl.teachers.scoring import ScoringBackend
+from jaxhrl.teachers.transport import BackendTimeout, RateLimited
 from jaxhrl.teachers.base import lookup_in
 from jaxhrl.teachers.store import ForeignLabels, LabelStore  # noqa: F401 (ForeignLabels: re-exported)
 
@@ -364,6 +366,15 @@ class LLMTeacher:
                 self._tokens.append(done.prompt_tokens)
             self._count["labels" if choice is not None else "invalid"] += 1
         return label
+
+
+def make_backend(kind: str, **options):
+    """``embedded`` (grammar sampling) | ``score`` (embedded, candidate scoring) | ``openai`` | ``human`` -> a
+    backend; options go to its constructor."""
+    makers = {"embedded": EmbeddedBackend, "score": ScoringBackend, "openai": OpenAIBackend, "human": HumanBackend}
+    if kind not in makers:
+        raise ValueError(f"unknown teacher backend {kind!r}; choose one of {', '.join(makers)}")
+    return makers[kind](**options)
 
 
 def make_llm_teacher(run_dir: str, backend: str = "embedded", config: LLMConfig = LLMConfig(),

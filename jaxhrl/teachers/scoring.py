@@ -32,7 +32,7 @@ import numpy as np
 
 from jaxhrl.env import grammar
 from jaxhrl.teachers import prompt
-from jaxhrl.teachers.backends import Completion, smollm2_path
+from jaxhrl.teachers.transport import Completion, smollm2_path
 
 ANSWER_PREFIX = '{"goal": "'
 

@@ -1,7 +1,7 @@
 """The mission teacher: the mission's own goal as the label of every state, kept across a resume."""
 
 from jaxhrl.env import envs, grammar
-from jaxhrl.teachers.base import make_teacher
+from jaxhrl.teachers.factory import make_teacher
 from jaxhrl.teachers.cache import LLMConfig
 from jaxhrl.teachers.mission import MISSION_LABEL_FILE, mission_choice
 
