@@ -1,7 +1,7 @@
 """Copy a skill run into a folder fit to ship: its config.json and metrics.jsonl and its newest
 readable checkpoint with the parameters alone (no optimiser state: a third of the size).
 
-Example: python train/ship_skill.py --run-dir runs/win10/goto --dest skills/grid10/goto
+Example: python train/ship_skill.py --run-dir runs/win10/goto --dest skills/mine/goto
 The shipped folder loads like its run (`load_skills`, `train/eval_skill.py`, `--warm-start.run`);
 `--resume` cannot continue it (no optimiser state): start a new run from it with --warm-start.run.
 """

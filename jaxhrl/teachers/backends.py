@@ -91,7 +91,7 @@ def _retry_after(response) -> float | None:
 class OpenAIBackend:
     """An OpenAI-compatible server. The API key is read from the environment variable
     ``api_key_env`` (never passed on the command line, logged or saved); local servers need none.
-    The client's own retries are off: `label_cache` retries with backoff and a circuit breaker.
+    The client's own retries are off: `cache` retries with backoff and a circuit breaker.
     The answer is validated by the caller whatever the dialect (a server may ignore it)."""
 
     def __init__(self, base_url: str, model: str, structured: str = "json_schema", timeout: float = 30.0,

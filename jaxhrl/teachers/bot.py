@@ -209,7 +209,7 @@ def state_key(env) -> int:
 
 
 class BotTeacher(ImmediateTeacher):
-    """The oracle behind the `jaxhrl.teacher.Teacher` interface: labels are computed at once, in
+    """The oracle behind the `teachers.base.Teacher` interface: labels are computed at once, in
     the caller's thread (milliseconds; the bot's guard needs the main thread's SIGALRM).
 
     ``accuracy`` p < 1 makes a teacher of known quality: with probability p a state's label is

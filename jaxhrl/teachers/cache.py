@@ -1,4 +1,4 @@
-"""`LLMTeacher`: the `jaxhrl.teacher.Teacher` that asks an LLM backend, behind an asynchronous,
+"""`LLMTeacher`: the `teachers.base.Teacher` that asks an LLM backend, behind an asynchronous,
 persistent label cache.
 
 * Key: `prompt.key_of(state text, mission)`, so states the LLM cannot tell apart share a label.
@@ -119,7 +119,7 @@ _COUNTERS = ("hits", "misses", "queued", "dropped", "dropped_breaker", "requests
 
 
 class LLMTeacher:
-    """`jaxhrl.teacher.Teacher` over an LLM backend (see the module docstring)."""
+    """`teachers.base.Teacher` over an LLM backend (see the module docstring)."""
 
     def __init__(self, backend, label_path: str, config: LLMConfig = LLMConfig()):
         self.backend, self.config = backend, config
