@@ -238,7 +238,7 @@ class BotTeacher(ImmediateTeacher):
         rng = np.random.default_rng([self.seed, key & (2**63 - 1)])
         if rng.random() < self.accuracy:
             return choice
-        from jaxhrl.teachers.prompt import present_choices
+        from jaxhrl.teachers.areas import present_choices
 
         self._counts["random"] += 1
         legal = present_choices(env) or list(range(grammar.NUM_CHOICES))

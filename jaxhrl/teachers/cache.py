@@ -29,7 +29,7 @@ from typing import Literal
 
 import numpy as np
 
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers, areas, prompt
 from jaxhrl.teachers.backends import EmbeddedBackend, HumanBackend, OpenAIBackend
 from jaxhrl.teachers.scoring import ScoringBackend
 from jaxhrl.teachers.transport import BackendTimeout, RateLimited
@@ -124,12 +124,12 @@ class LLMTeacher:
     def __init__(self, backend, label_path: str, config: LLMConfig = LLMConfig()):
         self.backend, self.config = backend, config
         self.name = f"llm({backend.name})"
-        areas = config.state == "areas"
-        self._system = prompt.areas_system_prompt() if areas else prompt.system_prompt(config.compact)
+        by_areas = config.state == "areas"
+        self._system = areas.areas_system_prompt() if by_areas else prompt.system_prompt(config.compact)
         self._scores = getattr(backend, "scores_choices", False)
         prompt_id = hashlib.sha256(self._system.encode()).hexdigest()[:12]
         identity = getattr(backend, "identity", backend.name)
-        view = "areas" if areas else f"compact={config.compact}"
+        view = "areas" if by_areas else f"compact={config.compact}"
         if self._scores:
             view += f"|candidates={config.candidates}"
         self.store = LabelStore(label_path, f"{identity}|{view}|prompt={prompt_id}")
@@ -154,13 +154,13 @@ class LLMTeacher:
 
     def _state(self, env) -> str:
         if self.config.state == "areas":
-            return prompt.areas_text(env)
+            return areas.areas_text(env)
         return prompt.state_text(env, self.config.compact)
 
     def _job(self, env, key, state) -> _Job:
-        candidates = prompt.candidate_choices(env, self.config.candidates) if self._scores else None
-        user = (prompt.areas_user_prompt if self.config.state == "areas" else prompt.user_prompt)(state, env.mission)
-        return _Job(key, state, env.mission, self._system, user, prompt.present_choices(env), candidates)
+        candidates = areas.candidate_choices(env, self.config.candidates) if self._scores else None
+        user = (areas.areas_user_prompt if self.config.state == "areas" else prompt.user_prompt)(state, env.mission)
+        return _Job(key, state, env.mission, self._system, user, areas.present_choices(env), candidates)
 
     def observe(self, env, query: bool = True) -> int:
         env = env.unwrapped
@@ -350,7 +350,7 @@ class LLMTeacher:
         return box["done"]
 
     def _store(self, job: _Job, done) -> int:
-        choice = prompt.parse_answer(done.text)
+        choice = answers.parse_answer(done.text)
         if choice is not None and job.present is not None and choice not in job.present:
             # One of the 48 but naming nothing on the grid: no skill can achieve it.
             with self._lock:

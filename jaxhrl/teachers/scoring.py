@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from jaxhrl.env import grammar
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers, prompt
 from jaxhrl.teachers.transport import Completion, smollm2_path
 
 ANSWER_PREFIX = '{"goal": "'
@@ -236,7 +236,7 @@ class ScoringBackend:
         start = time.monotonic()
         cands, scores, n_prompt = self.score(system, user, choices)
         best = cands[int(np.argmax(scores))]
-        return Completion(prompt.answer_text(best), n_prompt, time.monotonic() - start)
+        return Completion(answers.answer_text(best), n_prompt, time.monotonic() - start)
 
     def close(self) -> None:
         with self._lock:

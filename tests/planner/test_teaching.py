@@ -11,7 +11,7 @@ from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.teaching import Teaching as _Teaching
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers
 from jaxhrl.teachers.backends import Completion
 from jaxhrl.teachers.cache import LLMConfig, LLMTeacher
 
@@ -25,7 +25,7 @@ class GatedBackend:
     def complete(self, system, user, timeout=None):
         self.gate.wait(10)
         mission = user.rsplit("Your mission is: ", 1)[1].split("\n")[0].rstrip(".")
-        return Completion(prompt.answer_text(grammar.parse(mission)), 10, 0.01)
+        return Completion(answers.answer_text(grammar.parse(mission)), 10, 0.01)
 
     def close(self):
         pass

@@ -9,7 +9,7 @@ import pytest
 
 from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers
 from jaxhrl.teachers.backends import BackendError, BackendTimeout, Completion, RateLimited
 from jaxhrl.teachers.cache import LLMConfig, LLMTeacher, stats_of
 
@@ -34,7 +34,7 @@ class ScriptedBackend:
                 raise step
             return Completion(step, 10, 0.01)
         mission = user.rsplit("Your mission is: ", 1)[1].split("\n")[0].rstrip(".")
-        return Completion(prompt.answer_text(grammar.parse(mission)), 10, 0.01)
+        return Completion(answers.answer_text(grammar.parse(mission)), 10, 0.01)
 
     def close(self):
         pass

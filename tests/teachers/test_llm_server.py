@@ -19,7 +19,7 @@ from support import ROOT
 
 from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers, areas, prompt
 from jaxhrl.teachers.backends import BackendError, BackendTimeout, EndOfInput, OpenAIBackend, RateLimited
 from jaxhrl.teachers.cache import LLMConfig, LLMTeacher, make_llm_teacher, stats_of
 from jaxhrl.teachers.server import local_llama_server
@@ -136,7 +136,7 @@ def test_backend_maps_each_fault(fault_server):
         backend.complete(system, user)
     assert backend.complete(system, user).text == "I think you should go left!"
     done = backend.complete(system, user)
-    assert prompt.parse_answer(done.text) is not None and done.prompt_tokens == 7
+    assert answers.parse_answer(done.text) is not None and done.prompt_tokens == 7
     fault_server.kill()
     with pytest.raises(BackendError):
         backend.complete(system, user)
@@ -236,7 +236,7 @@ def test_a_hanging_server_and_a_reset_connection_are_counted_and_never_hold_exit
 
 def test_an_answer_naming_an_absent_object_is_invalid_and_a_is_the(fault_server, tmp_path):
     env = level_states("BabyAI-GoToObj-v0", [0])[0]
-    absent = [c for c in range(grammar.NUM_CHOICES) if c not in prompt.present_choices(env)]
+    absent = [c for c in range(grammar.NUM_CHOICES) if c not in areas.present_choices(env)]
     fault_server.absent_goal = grammar.CHOICES[absent[0]].text
     teacher = make_llm_teacher(str(tmp_path), "openai", LLMConfig(retries=0), base_url=fault_server.url, model="m",
                                structured="none")
@@ -359,7 +359,7 @@ def test_human_backend_says_why_a_goal_naming_nothing_on_the_grid_is_refused(tmp
     from jaxhrl.teachers.backends import HumanBackend
 
     env = level_states("BabyAI-GoToObj-v0", [0])[0]
-    present = prompt.present_choices(env)
+    present = areas.present_choices(env)
     absent = next(i for i in range(grammar.NUM_CHOICES) if i not in present and grammar.CHOICES[i].skill == "goto")
     goal = grammar.parse(env.mission.replace(" a ", " the "))
     out = io.StringIO()

@@ -8,7 +8,7 @@ from minigrid.core.world_object import Ball, Door, Key
 
 from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers, areas, prompt
 
 
 @pytest.fixture(scope="module")
@@ -125,11 +125,11 @@ def test_key_of_is_a_fixed_function():
     ('{"goal": "go to the red box"} trailing', None), ("", None), (None, None), ("[" * 5000, None),
 ])
 def test_parse_answer(text, expected):
-    assert prompt.parse_answer(text) == expected
+    assert answers.parse_answer(text) == expected
 
 
 def test_answer_text_round_trips_all_48():
-    assert [prompt.parse_answer(prompt.answer_text(i)) for i in range(grammar.NUM_CHOICES)] == \
+    assert [answers.parse_answer(answers.answer_text(i)) for i in range(grammar.NUM_CHOICES)] == \
         list(range(grammar.NUM_CHOICES))
 
 
@@ -167,18 +167,18 @@ def _gbnf_language(gbnf: str) -> set[str]:
 
 
 def test_gbnf_admits_exactly_the_48_answers():
-    language = _gbnf_language(prompt.GBNF)
-    assert language == {prompt.answer_text(i) for i in range(grammar.NUM_CHOICES)}
-    assert all(json.loads(s)["goal"] == grammar.CHOICES[prompt.parse_answer(s)].text for s in language)
+    language = _gbnf_language(answers.GBNF)
+    assert language == {answers.answer_text(i) for i in range(grammar.NUM_CHOICES)}
+    assert all(json.loads(s)["goal"] == grammar.CHOICES[answers.parse_answer(s)].text for s in language)
 
 
 def test_schemas_admit_exactly_the_48_goals():
-    branches = prompt.SCHEMA["anyOf"]
+    branches = answers.SCHEMA["anyOf"]
     pairs = {(g, b["properties"]["skill"]["enum"][0]) for b in branches for g in b["properties"]["goal"]["enum"]}
     assert pairs == {(c.text, grammar.SKILLS.index(c.skill)) for c in grammar.CHOICES}
     assert all(b["additionalProperties"] is False and b["required"] == ["goal", "skill"] for b in branches)
-    assert prompt.FLAT_SCHEMA["properties"]["goal"]["enum"] == [c.text for c in grammar.CHOICES]
-    assert list(prompt.FLAT_SCHEMA["properties"]) == ["goal", "skill"]  # goal first here too
+    assert answers.FLAT_SCHEMA["properties"]["goal"]["enum"] == [c.text for c in grammar.CHOICES]
+    assert list(answers.FLAT_SCHEMA["properties"]) == ["goal", "skill"]  # goal first here too
 
 
 def test_areas_text_calls_an_object_the_missions_only_while_no_copy_is_in_reach():
@@ -190,16 +190,16 @@ def test_areas_text_calls_an_object_the_missions_only_while_no_copy_is_in_reach(
     for seed in range(50):
         quiet_reset(env, seed)
         u = env.unwrapped
-        text = prompt.areas_text(env)
+        text = areas.areas_text(env)
         behind = re.search(r"Behind the locked (\w+) door: (\w+) (ball|box|key)", text)
         if behind and " ".join(behind.groups()[1:]) not in text.split("Reachable objects: ")[1].splitlines()[0]:
             break  # an object behind the door with no copy in reach
     door, color, kind = behind.groups()
     u.mission = f"go to a {color} {kind}"
     claim = f"The {color} {kind} of the mission is behind the locked {door} door."
-    assert claim in prompt.areas_text(env)
+    assert claim in areas.areas_text(env)
     free = sorted(c for c in reachable_cells(env) if u.grid.get(*c) is None and c != tuple(u.agent_pos))
     u.grid.set(*free[0], {"ball": Ball, "box": Box, "key": Key}[kind](color))  # a copy in reach
-    text = prompt.areas_text(env)
+    text = areas.areas_text(env)
     assert claim not in text and "of the mission" not in text
     assert f"{color} {kind}" in text.split("Reachable objects: ")[1].splitlines()[0]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from jaxhrl.env.envs import make_env, quiet_reset
-from jaxhrl.teachers import prompt
+from jaxhrl.teachers import answers, areas
 from jaxhrl.teachers.bot import BotTeacher, bot_choice
 
 
@@ -20,8 +20,8 @@ def test_trie_scores_equal_one_candidate_at_a_time():
 
     backend = ScoringBackend(n_threads=1, slots=2)
     env = env_at("BabyAI-GoToImpUnlock-v0", 2**31 + 1)
-    system, user = prompt.areas_system_prompt(), prompt.areas_user_prompt(prompt.areas_text(env), env.mission)
-    cands = prompt.candidate_choices(env)
+    system, user = areas.areas_system_prompt(), areas.areas_user_prompt(areas.areas_text(env), env.mission)
+    cands = areas.candidate_choices(env)
     got, scores, n_prompt = backend.score(system, user, cands)
     assert got == cands and n_prompt > 100 and np.isfinite(scores).all()
     # Each candidate alone (no trie, one sequence) must score the same: the shared batch and
@@ -31,13 +31,13 @@ def test_trie_scores_equal_one_candidate_at_a_time():
         assert alone == pytest.approx(scores[k], abs=0.02)  # batch shapes change float rounding, a wrong mask changes far more
     # A second, overlapping prompt reuses the prefix and scores as a fresh backend does.
     other = env_at("BabyAI-GoToImpUnlock-v0", 2**31 + 2)
-    user2 = prompt.areas_user_prompt(prompt.areas_text(other), other.mission)
-    reused = backend.score(system, user2, prompt.candidate_choices(other))[1]
+    user2 = areas.areas_user_prompt(areas.areas_text(other), other.mission)
+    reused = backend.score(system, user2, areas.candidate_choices(other))[1]
     assert backend.last_evaluated < n_prompt
-    fresh = ScoringBackend(n_threads=1, slots=1).score(system, user2, prompt.candidate_choices(other))[1]
+    fresh = ScoringBackend(n_threads=1, slots=1).score(system, user2, areas.candidate_choices(other))[1]
     np.testing.assert_allclose(reused, fresh, atol=0.02)
     answer = backend.complete(system, user, choices=cands)
-    assert prompt.parse_answer(answer.text) == cands[int(np.argmax(scores))]
+    assert answers.parse_answer(answer.text) == cands[int(np.argmax(scores))]
     backend.close()
 
 
@@ -59,8 +59,8 @@ def test_bot_accuracy_is_seeded_and_per_state():
     agree = np.mean([n == o for n, o in zip(noisy, oracle) if o is not None])
     assert 0.4 < agree < 0.95 and teacher.stats()["teacher/random"] > 5
     for env, label in zip(envs, noisy):  # a random label still names something on the grid
-        assert label == -1 or label in prompt.present_choices(env)
-    assert all(label in prompt.present_choices(e) or label == -1 for e, label in zip(envs, labels(0.0, 1, range(40))[0]))
+        assert label == -1 or label in areas.present_choices(env)
+    assert all(label in areas.present_choices(e) or label == -1 for e, label in zip(envs, labels(0.0, 1, range(40))[0]))
     with pytest.raises(ValueError):
         BotTeacher(accuracy=1.5)
 
