@@ -119,7 +119,9 @@ def confusion_lines(table: dict) -> list[str]:
 
 
 def run_backend(name: str, args: Args, states, decode: str = "grammar") -> dict:
-    from jaxhrl.teachers.cache import LLMConfig, make_llm_teacher, stats_of
+    from jaxhrl.teachers.cache import LLMConfig
+    from jaxhrl.teachers.base import stats_of
+    from jaxhrl.teachers.factory import make_llm_teacher
 
     options = {"n_threads": args.n_threads, "model_path": args.model_path or None} if name == "embedded" else {
         "base_url": args.base_url, "model": args.model, "structured": args.structured,

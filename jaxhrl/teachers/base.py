@@ -49,3 +49,8 @@ def lookup_in(table: dict[int, int], keys: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 BOT_LABEL_FILE = "bot_labels.sqlite"  # the bot oracle's labels in the run folder
+
+
+def stats_of(teacher) -> dict[str, float]:
+    """``teacher.stats()`` without the ``teacher/`` log prefix (tests, benchmarks)."""
+    return {k.removeprefix("teacher/"): v for k, v in teacher.stats().items()}

@@ -11,7 +11,8 @@ from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
 from jaxhrl.teachers import answers
 from jaxhrl.teachers.backends import BackendError, BackendTimeout, Completion, RateLimited
-from jaxhrl.teachers.cache import LLMConfig, LLMTeacher, stats_of
+from jaxhrl.teachers.cache import LLMConfig, LLMTeacher
+from jaxhrl.teachers.base import stats_of
 
 
 class ScriptedBackend:

@@ -21,7 +21,9 @@ from jaxhrl.env import grammar
 from jaxhrl.env.envs import make_env, quiet_reset
 from jaxhrl.teachers import answers, areas, prompt
 from jaxhrl.teachers.backends import BackendError, BackendTimeout, EndOfInput, OpenAIBackend, RateLimited
-from jaxhrl.teachers.cache import LLMConfig, LLMTeacher, make_llm_teacher, stats_of
+from jaxhrl.teachers.cache import LLMConfig, LLMTeacher
+from jaxhrl.teachers.base import stats_of
+from jaxhrl.teachers.factory import make_llm_teacher
 from jaxhrl.teachers.server import local_llama_server
 
 
