@@ -10,6 +10,7 @@ from typing import Literal
 from jaxhrl.env import envs, grammar
 from jaxhrl.nets.actor_critic import NetworkConfig
 from jaxhrl.rl import learners
+from jaxhrl.rl.imitation import ImitationConfig
 from jaxhrl.runs import config as run_config
 from jaxhrl.skills.curriculum import CurriculumConfig
 
@@ -64,7 +65,7 @@ class PolicyTrainConfig:
     fast_obs: bool = True
     """Vectorised, bit-identical observations instead of minigrid's pure-Python code."""
     ppo: learners.PPOConfig = learners.PPOConfig()
-    imitation: learners.ImitationConfig = learners.ImitationConfig()
+    imitation: ImitationConfig = ImitationConfig()
     """Optional warm start by imitation of the BabyAI bot (off by default), then --algo."""
     a2c: learners.A2CConfig = learners.A2CConfig()
     net: NetworkConfig = NetworkConfig()

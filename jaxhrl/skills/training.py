@@ -21,6 +21,7 @@ from jaxhrl.env import envs, levels
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.nets.actor_critic import ActorCritic
 from jaxhrl.rl import agent, learners
+from jaxhrl.rl.imitation import make_bc_update
 from jaxhrl.rl.pipeline import training_steps
 from jaxhrl.rl.rollout import RolloutCollector
 from jaxhrl.runs.checkpoint import Checkpointer
@@ -144,7 +145,7 @@ def train(cfg: PolicyTrainConfig) -> dict:
             return curriculum.scenes[-1][-1]
         return curriculum.env_id
 
-    bc_update = learners.make_bc_update(cfg.imitation, learner) if cfg.imitation.frames else None
+    bc_update = make_bc_update(cfg.imitation, learner) if cfg.imitation.frames else None
     # The critic warm-up: its first frames of PPO move the critic's head alone. Decided by the
     # frames done, so a resumed run picks the right update.
     im = cfg.imitation

@@ -8,6 +8,7 @@ from conftest import TINY_NET, VIEW, copy_state, random_rollout
 
 from jaxhrl.nets.actor_critic import ActorCritic, ResetLSTM
 from jaxhrl.rl import agent, learners
+from jaxhrl.rl import imitation as imitation_module
 
 T, N, R = 8, 4, 4  # rollout steps, envs, recurrence (conftest.random_rollout's defaults)
 
@@ -49,12 +50,12 @@ def test_act_and_value_outputs():
 
 def test_bc_update_keeps_the_train_state_tree():
     ppo = learners.PPOConfig(num_envs=N, num_steps=T, recurrence=R, minibatches=2)
-    imitation = learners.ImitationConfig(frames=1, epochs=1, minibatches=2)
+    imitation = imitation_module.ImitationConfig(frames=1, epochs=1, minibatches=2)
     template = agent.init_train_state(ActorCritic(TINY_NET), learners.make_ppo_optimizer(ppo), VIEW,
                                       jax.random.key(0))
     ro = random_rollout(2)
     ro = ro._replace(expert_action=np.where(np.arange(T)[:, None] % 2 == 0, ro.action, -1).astype(np.int32))
-    state, metrics = learners.make_bc_update(imitation, ppo)(copy_state(template), ro, jax.random.key(3))
+    state, metrics = imitation_module.make_bc_update(imitation, ppo)(copy_state(template), ro, jax.random.key(3))
     chex.assert_trees_all_equal_shapes_and_dtypes(state.params, template.params)
     chex.assert_trees_all_equal_shapes_and_dtypes(state.opt_state, template.opt_state)
     chex.assert_rank(list(metrics.values()), [0] * len(metrics))  # means over the minibatch steps

@@ -12,11 +12,11 @@ from support import TINY, repeated_colour_unlock_levels, run
 from jaxhrl.env import envs, levels, verifiers
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.nets.actor_critic import ActorCritic
-from jaxhrl.rl import agent, learners
+from jaxhrl.rl import agent, imitation, learners
 from jaxhrl.skills.expert import BotExpert, make_bot
 
 PPO = learners.PPOConfig(num_envs=4, num_steps=8, recurrence=4, minibatches=2, epochs=1)
-IMITATION = learners.ImitationConfig(frames=1, epochs=2, minibatches=2)
+IMITATION = imitation.ImitationConfig(frames=1, epochs=2, minibatches=2)
 
 
 @pytest.mark.parametrize("skill", levels.SCENES)
@@ -63,7 +63,7 @@ def test_bc_loss_is_masked_cross_entropy():
     ro = ro._replace(expert_action=expert)
     adv = agent.gae(ro.reward, ro.done, ro.value, ro.last_value, PPO.gamma, PPO.gae_lambda)
     seqs = agent.make_sequences(ro, adv, PPO.recurrence)
-    _, metrics = learners.bc_loss(state.params, state.apply_fn, seqs, ro.goal_tokens, ro.goal_mask, IMITATION)
+    _, metrics = imitation.bc_loss(state.params, state.apply_fn, seqs, ro.goal_tokens, ro.goal_mask, IMITATION)
     _, logits, _ = state.apply_fn(state.params, seqs.carry, seqs.image, ro.goal_tokens, ro.goal_mask,
                                   seqs.goal_index, seqs.reset)
     logp = np.asarray(jax.nn.log_softmax(logits))
@@ -78,7 +78,7 @@ def test_bc_update_fits_the_expert():
     state = agent.init_train_state(net, learners.make_ppo_optimizer(PPO), VIEW, jax.random.key(0))
     ro = random_rollout(3)
     ro = ro._replace(expert_action=np.random.default_rng(4).integers(0, 7, ro.action.shape).astype(np.int32))
-    update = learners.make_bc_update(IMITATION, PPO)
+    update = imitation.make_bc_update(IMITATION, PPO)
     first = None
     for i in range(60):
         state, metrics = update(copy_state(state), ro, jax.random.key(i))
@@ -88,7 +88,7 @@ def test_bc_update_fits_the_expert():
 
 
 def test_expert_fraction_is_annealed_linearly():
-    cfg = learners.ImitationConfig(frames=100, expert_start=1.0, expert_end=0.2)
+    cfg = imitation.ImitationConfig(frames=100, expert_start=1.0, expert_end=0.2)
     assert [round(cfg.expert_fraction(f), 3) for f in (0, 50, 100, 200)] == [1.0, 0.6, 0.2, 0.2]
 
 
