@@ -21,7 +21,7 @@ import tempfile
 import time
 
 from jaxhrl.runs import cli
-from jaxhrl.runs.config import Range
+from jaxhrl.runs.ranges import Range
 
 LEVELS = ("BabyAI-GoToImpUnlock-v0", "BabyAI-UnblockPickup-v0", "BabyAI-GoToObjMazeOpen-v0")
 NUM_ENVS = 16  # the planner's own (PlannerTrainConfig.num_envs)

@@ -9,7 +9,7 @@ from typing import ClassVar, Literal
 
 from jaxhrl.nets.planner import PlannerNetConfig
 from jaxhrl.planner import dqn
-from jaxhrl.runs.config import FRACTION
+from jaxhrl.runs.ranges import FRACTION
 from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
 from jaxhrl.teachers.cache import LLMConfig
 

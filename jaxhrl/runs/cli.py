@@ -16,6 +16,7 @@ import tempfile
 import tyro
 
 from jaxhrl.runs import config as run_config
+from jaxhrl.runs import ranges
 
 
 class UsageError(Exception):
@@ -67,7 +68,7 @@ def parse(cls, args=None, description=None):
             fail("invalid arguments (see --help)")
         fail(f"{message[0]}: {' '.join(message[1:])}".rstrip(": "))
     try:
-        run_config.check_ranges(cfg)
+        ranges.check_ranges(cfg)
     except run_config.ConfigError as err:
         fail(str(err))
     return cfg
@@ -158,7 +159,7 @@ def _holds_a_run(run_dir: pathlib.Path) -> bool:
 def check_ranges(cfg) -> None:
     """`config.check_ranges` as a UsageError: every number of ``cfg`` in its range."""
     try:
-        run_config.check_ranges(cfg)
+        ranges.check_ranges(cfg)
     except run_config.ConfigError as err:
         raise UsageError(str(err)) from None
 

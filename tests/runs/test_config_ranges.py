@@ -12,6 +12,7 @@ import pytest
 
 from jaxhrl.runs import cli
 from jaxhrl.runs import config as run_config
+from jaxhrl.runs import ranges
 
 
 def programs():
@@ -50,10 +51,10 @@ def numeric_options(cls, prefix=""):
         if dataclasses.is_dataclass(tp):
             yield from numeric_options(tp, f"{flag}.")
         elif tp in (int, float) or (typing.get_origin(tp) is tuple and typing.get_args(tp)[0] in (int, float)):
-            yield flag, tp, run_config.range_of(cls, f)
+            yield flag, tp, ranges.range_of(cls, f)
 
 
-def outside(allowed: run_config.Range):
+def outside(allowed: ranges.Range):
     """A value just outside ``allowed`` (NaN where every finite number is allowed)."""
     if allowed.low is not None:
         return allowed.low - 1 if allowed.closed_low else allowed.low
@@ -70,7 +71,7 @@ def test_every_program_has_numeric_options_and_its_defaults_are_in_range():
     assert len(CASES) > 100
     for cls, needed in programs().values():
         cfg = cli.parse(cls, needed)
-        run_config.check_ranges(cfg)  # raises on a default outside its range
+        ranges.check_ranges(cfg)  # raises on a default outside its range
 
 
 @pytest.mark.parametrize("program,flag,value", CASES, ids=[f"{p}:{f}" for p, f, _ in CASES])
