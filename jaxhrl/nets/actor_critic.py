@@ -120,7 +120,7 @@ class ActorCritic(nn.Module):
     cfg: NetworkConfig = NetworkConfig()
     acting: bool = False
     """Forward passes only (the frozen skills): the same outputs, computed without what only a
-    gradient needs (`route_planner.relax_until_converged`)."""
+    gradient needs (`route_planner.settle`)."""
 
     @nn.compact
     def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset, goal=None, tables=None):

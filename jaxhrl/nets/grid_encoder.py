@@ -34,7 +34,7 @@ class GridEncoder(nn.Module):
     """
 
     cfg: NetworkConfig
-    acting: bool = False  # forward only (`route_planner.relax_until_converged`)
+    acting: bool = False  # forward only (`route_planner.settle`)
 
     @nn.compact
     def __call__(self, image, goal, goal_index=None, tables=None):

@@ -61,8 +61,10 @@ def relax(end, enter, steps: int, grad_steps: int | None = None):
 SETTLE_CHECK = 8  # relaxations between two checks for a settled map (a divisor of the steps)
 
 
-def relax_until_converged(end, enter, steps: int):
-    """`relax`'s forward value, bit for bit, in fewer steps (no gradient; for acting).
+def settle(end, enter, steps: int):
+    """Costs laid out [W, H, B, C] (as the acting network looks them up, so that no transposed
+    copy is made) -> distances [B, W, H, C]: `relax`'s forward value, bit for bit, in fewer
+    steps (no gradient; for acting).
 
     A relaxation that leaves every distance unchanged has reached the map's fixed point, and
     every later one would leave it unchanged too, so stopping there gives exactly the distances
@@ -71,12 +73,6 @@ def relax_until_converged(end, enter, steps: int):
     after every `SETTLE_CHECK` steps (a loop iteration costs about as much as a few steps on
     XLA:CPU). The distances are laid out [W, H, B * C] inside the loop: the neighbours' shifts
     then move whole rows and the minima run over long contiguous vectors."""
-    return settle(jnp.transpose(end, (1, 2, 0, 3)), jnp.transpose(enter, (1, 2, 0, 3)), steps)
-
-
-def settle(end, enter, steps: int):
-    """`relax_until_converged` of costs laid out [W, H, B, C] (as the acting network computes them,
-    so that no transposed copy of the costs is made): distances [B, W, H, C]."""
     w, h, b, c = end.shape
     end_r, enter_r = end.reshape(w, h, b * c), enter.reshape(w, h, b * c)
     chunk = SETTLE_CHECK if steps % SETTLE_CHECK == 0 else 1

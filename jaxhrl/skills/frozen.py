@@ -60,7 +60,7 @@ def make_skill_act(networks, acting: bool = True):
     pass with less work: each skill's 48 goal encodings, and for the whole-grid network the
     per-cell layers' outputs for every goal and cell content (`grid_encoder.cell_tables`), are
     computed once per parameter tree instead of on every call, the route planner stops relaxing
-    once its map has settled (`relax_until_converged`), and
+    once its map has settled (`settle`), and
     every group's forward pass is dispatched before any result is read, so XLA can run them side
     by side. False: the training-time forward pass itself (the reference the tests compare with)."""
     goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())

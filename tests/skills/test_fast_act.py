@@ -29,7 +29,8 @@ def test_a_settled_relaxation_stops_with_every_distance_of_the_full_one():
     enter[:, 4, :6] = 50.0  # a wall with one gap: routes bend round it
     for steps in (3, 8, 64):
         full = route_planner.relax(end, enter, steps)
-        np.testing.assert_array_equal(np.asarray(route_planner.relax_until_converged(end, enter, steps)),
+        rows = lambda x: np.transpose(x, (1, 2, 0, 3))  # noqa: E731  (the layout settle takes)
+        np.testing.assert_array_equal(np.asarray(route_planner.settle(rows(end), rows(enter), steps)),
                                       np.asarray(full))
 
 
