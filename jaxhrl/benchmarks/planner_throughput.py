@@ -21,7 +21,6 @@ import tempfile
 import time
 
 from jaxhrl.runs import cli
-from jaxhrl.runs.ranges import Range
 
 LEVELS = ("BabyAI-GoToImpUnlock-v0", "BabyAI-UnblockPickup-v0", "BabyAI-GoToObjMazeOpen-v0")
 NUM_ENVS = 16  # the planner's own (PlannerTrainConfig.num_envs)
@@ -30,10 +29,10 @@ TRAIN_EVAL_EPISODES = 2  # the training runs' own evaluations are not measured: 
 
 
 @dataclasses.dataclass(frozen=True)
-class Args:
+class PlannerThroughputArgs:
     levels: tuple[str, ...] = LEVELS
     """Levels to measure, each with every figure."""
-    frames: int = dataclasses.field(default=40_000, metadata={"range": Range(2 * NUM_ENVS, None, True)})
+    frames: int = 40_000
     """Training frames per teacher; a log line at half way and one at the end, whose fps (the
     second half's, compiles done) is reported."""
     eval_episodes: int = 32
@@ -153,7 +152,7 @@ def act_cost(level: str, skills, frames: int) -> dict:
             "speedup": ms["reference"] / ms["act"]}
 
 
-def measure(level: str, args: Args, skills, tmp: pathlib.Path) -> dict:
+def measure(level: str, args: PlannerThroughputArgs, skills, tmp: pathlib.Path) -> dict:
     from jaxhrl.planner.evaluation import bot_planner, greedy_dqn
     from jaxhrl.planner.training import load_planner
 
@@ -185,7 +184,7 @@ def summary(level: str, m: dict) -> str:
 
 
 def main(argv=None) -> dict:
-    args = cli.parse(Args, argv, description=__doc__)
+    args = cli.parse(PlannerThroughputArgs, argv, description=__doc__)
     from jaxhrl.env import envs
 
     if not args.levels or len(set(args.levels)) != len(args.levels):

@@ -9,7 +9,6 @@ from typing import ClassVar, Literal
 
 from jaxhrl.nets.planner import PlannerNetConfig
 from jaxhrl.planner import dqn
-from jaxhrl.runs.ranges import FRACTION
 from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
 from jaxhrl.teachers.cache import LLMConfig
 
@@ -20,6 +19,8 @@ class PlannerTrainConfig:
     # came): a config.json without them is read with these values, so old runs load and resume.
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
                                   "skill_temperature": 1.0}
+    # Options that no default and no result used, removed; runs saved with them still load.
+    KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
     run_dir: pathlib.Path = pathlib.Path("runs/planner")
     """Output folder: metrics.jsonl, tensorboard/, checkpoints/, replay/, config.json and (teacher llm)
@@ -62,31 +63,38 @@ class PlannerTrainConfig:
     """Bounded lag: once an env's queried decision state has gone this many of its frames
     without a label, training waits for that label (0: wait at once, the paper's synchronous
     querying; -1: never wait). With --query-interval 1 every decision is labelled."""
-    label_lag_s: float = -1.0
-    """Bounded lag in seconds: training waits for a queried label older than this (-1: never)."""
-    bot_accuracy: float = dataclasses.field(default=1.0, metadata={"range": FRACTION})
+    bot_accuracy: float = 1.0
     """--teacher bot: the probability of the oracle's label; otherwise a uniformly random goal
     naming an object on the grid (seeded by --seed and the state, so runs repeat)."""
-    explore_advice: float = dataclasses.field(default=0.0, metadata={"range": FRACTION})
+    explore_advice: float = 0.0
     """Probability that an exploratory (epsilon) choice is drawn from the advisor's softmax
     instead of uniformly: the advisor is a second network of the planner's architecture that
     learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
-    advice: Literal["direct", "q-filter", "select"] = "direct"
+    advice: Literal["direct", "q-filter", "select", "prior", "prior-select"] = "direct"
     """How the labels reach the DQN. direct: the bonus and the margin loss on every labelled
     transition. q-filter: only where a critic trained on the environment's reward alone rates the
     label within --filter-delta of its best choice (`planner/qfilter.py`): a label that the
     returns show to be wrong stops being heard. select: the taught DQN (direct) and that critic
     both learn, and each episode is played by the one whose recent episodes succeed more often,
-    evaluation too (`planner/heads.py`)."""
-    filter_delta: float = dataclasses.field(default=0.05, metadata={"range": FRACTION})
+    evaluation too (`planner/heads.py`). prior: no bonus and no margin loss; a second network
+    learns the teacher's choices and adds --prior-weight times its confidence to the Q-values,
+    which learn around it by TD on the environment's reward alone, so the teacher sets where the
+    Q-values start but cannot change which policy is optimal (`planner/prior.py`). prior-select:
+    the prior as with prior, and each episode played either by the prior's own choice (the
+    teacher as learnt) or by the sum, whichever's recent episodes succeed more often, evaluation
+    too (as with select)."""
+    prior_weight: float = 0.5
+    """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
+    (returns are at most 1)."""
+    filter_delta: float = 0.05
     """--advice q-filter: how far below the critic's best choice a label may be rated and still
     pass (returns are at most 1)."""
-    audit_fraction: float = dataclasses.field(default=0.0, metadata={"range": FRACTION})
+    audit_fraction: float = 0.0
     """Share of the queried states whose bot-oracle choice is also computed, for the logs only:
     with --advice q-filter, the pass rates of the labels that are and are not the oracle's
-    (filter/right_pass_rate, filter/wrong_pass_rate). About 20 ms of one core per audited state."""
+    (filter/right_pass_rate, filter/wrong_pass_rate). Each audit is one bot plan on the host."""
     skills_dir: pathlib.Path = DEFAULT_SKILLS_DIR
     """Folder with the four frozen skills (train/skills.py run folders)."""
     skill_temperature: float | None = None

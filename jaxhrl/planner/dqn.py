@@ -45,9 +45,7 @@ class DQNConfig:
     """Options combined into one transition (n-step returns over options)."""
     double_q: bool = True
     target_tau: float = 0.005
-    """Polyak factor of the target network per gradient step (used when target_period is 0)."""
-    target_period: int = 0
-    """If > 0: copy the online network into the target every this many gradient steps."""
+    """Polyak factor of the target network per gradient step."""
     huber_delta: float = 1.0
     max_grad_norm: float = 10.0
     eps_start: float = 1.0
@@ -118,13 +116,15 @@ def margin_loss(q, valid, label, has_label, margin: float):
     return (usable * (others.max(-1) - q_label)).sum() / jnp.maximum(usable.sum(), 1.0)
 
 
-def make_dqn_update(net: PlannerNet, cfg: DQNConfig):
+def make_dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
     """Jitted ``update(state, batch, label, has_label, lam, literal, margin_scale=1) -> (state, metrics)``;
-    ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing it does not recompile)."""
-    return jax.jit(dqn_update(net, cfg), donate_argnums=0)
+    ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing it does not recompile).
+    ``extra_loss(params, batch, label, has_label) -> (loss, metrics)``: a term added to the loss
+    (the Q-prior's, `prior`)."""
+    return jax.jit(dqn_update(net, cfg, extra_loss), donate_argnums=0)
 
 
-def dqn_update(net: PlannerNet, cfg: DQNConfig):
+def dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
     """`make_dqn_update`'s function before jitting (for updates that combine several)."""
     matches = jnp.asarray(match_matrix())
 
@@ -150,15 +150,15 @@ def dqn_update(net: PlannerNet, cfg: DQNConfig):
                 margin = margin_loss(q, batch.valid, label, has_label, cfg.margin)
                 loss = loss + cfg.margin_weight * margin_scale * margin
                 metrics.update(loss=loss, margin_loss=margin)
+            if extra_loss is not None:
+                extra, extra_metrics = extra_loss(params, batch, label, has_label)
+                loss = loss + extra
+                metrics.update(extra_metrics, loss=loss)
             return loss, metrics
 
         grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
         state = state.apply_gradients(grads=grads)
-        if cfg.target_period > 0:
-            refresh = state.step % cfg.target_period == 0
-            target = jax.tree.map(lambda t, p: jnp.where(refresh, p, t), state.target_params, state.params)
-        else:
-            target = optax.incremental_update(state.params, state.target_params, cfg.target_tau)
+        target = optax.incremental_update(state.params, state.target_params, cfg.target_tau)
         metrics["grad_norm"] = optax.global_norm(grads)
         return state.replace(target_params=target), metrics
 

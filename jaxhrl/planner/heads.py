@@ -2,7 +2,8 @@
 
 With ``--advice select`` two networks learn from the same replay: the taught one (the teacher's
 bonus and margin loss, as with ``direct``) and a critic that never hears the teacher (`qfilter`'s,
-without its filter). Each episode is played by one of them, picked at the episode's start: with
+without its filter). With ``--advice prior-select`` the two are one network's two readings
+(`prior`): the prior's own choice (the teacher as learnt) and the sum that learns around it. Each episode is played by one of them, picked at the episode's start: with
 probability ``2 * min_share`` uniformly, else the one whose last ``window`` episodes succeeded
 more often (the taught one on a tie, or while either has fewer than ``min_episodes``). So a right
 teacher keeps acting as long as it pays, a wrong one is outplayed once the critic's own returns

@@ -4,13 +4,26 @@ the loop applies a frame's gradient steps, saves and restores them all the same 
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 
 from jaxhrl.env import envs
 from jaxhrl.nets.planner import PlannerNet
-from jaxhrl.planner import advice, dqn, qfilter
+from jaxhrl.planner import advice, dqn, prior, qfilter
 from jaxhrl.planner.config import PlannerTrainConfig
+
+
+PRIOR_ADVICE = ("prior", "prior-select")
+
+
+def planner_net(cfg: PlannerTrainConfig):
+    """The network whose Q-values act: the DQN's, or with ``--advice prior`` (or prior-select)
+    the sum of it and the teacher's prior (`prior.PriorQNet`)."""
+    if cfg.advice in PRIOR_ADVICE:
+        return prior.PriorQNet(cfg.net, cfg.prior_weight)
+    return PlannerNet(cfg.net)
 
 
 def grid_shape(env_id: str) -> tuple[int, int, int]:
@@ -25,18 +38,34 @@ class Learner:
 
     def __init__(self, cfg: PlannerTrainConfig):
         self.cfg = cfg
-        self.net = PlannerNet(cfg.net)
+        self.net = planner_net(cfg)
         shape = grid_shape(cfg.env)
         self.state = dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed))
+        if cfg.advice in PRIOR_ADVICE:
+            self.state = prior.flat_start(self.state)
+            self.imitation_values = prior.make_imitation_values(self.net)
         self.q_values = dqn.make_q_values(self.net)
         self.critic = None
         if cfg.advice in ("q-filter", "select"):
             self.critic = qfilter.flat_start(dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed + 3)))
             self._update = qfilter.make_filtered_update(self.net, cfg.dqn, cfg.filter_delta,
                                                         gate=cfg.advice == "q-filter")
+        elif cfg.advice in PRIOR_ADVICE:  # the teacher only through the prior: no margin loss (nor bonus)
+            self._update = dqn.make_dqn_update(self.net, dataclasses.replace(cfg.dqn, margin_weight=0.0),
+                                               prior.prior_term(self.net))
         else:
             self._update = dqn.make_dqn_update(self.net, cfg.dqn)
         self.advisor = Advisor(cfg, self.net) if cfg.explore_advice > 0 else None
+
+    def heads(self) -> list:
+        """(Q function, parameters) of each network that may act, in `heads.HEADS` order: with
+        --advice select the taught DQN and the critic; with prior-select the prior's own choice
+        (the teacher as the prior has learnt it) and the sum; else the DQN alone."""
+        if self.cfg.advice == "select":
+            return [(self.q_values, self.state.params), (self.q_values, self.critic.params)]
+        if self.cfg.advice == "prior-select":
+            return [(self.imitation_values, self.state.params), (self.q_values, self.state.params)]
+        return [(self.q_values, self.state.params)]
 
     def to_save(self):
         """What a checkpoint holds: the DQN's state alone (as runs without extras always saved

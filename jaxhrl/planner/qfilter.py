@@ -30,17 +30,22 @@ from jaxhrl.nets.planner import PlannerNet
 from jaxhrl.planner.dqn import Batch, DQNConfig, DQNState, dqn_update, masked
 
 
+def zero_outputs(inner: dict) -> dict:
+    """A `PlannerNet`'s parameters (the dict under "params") with its output layers (the
+    per-choice layer and the grounded head's last one) zeroed: every Q-value is 0, and the first
+    gradients reach those layers, so learning starts as usual from there."""
+    inner = dict(inner)
+    last = max(k for k in inner if k.startswith("Dense_"))  # the layer of 48 outputs
+    inner[last] = jax.tree.map(jnp.zeros_like, inner[last])
+    for name in [k for k in inner if k.startswith("GroundedHead")]:
+        inner[name] = {**inner[name], "q": jax.tree.map(jnp.zeros_like, inner[name]["q"])}
+    return inner
+
+
 def flat_start(state: DQNState) -> DQNState:
-    """``state`` with the Q network's output layers (the per-choice layer and the grounded
-    head's last one) zeroed in both its online and target parameters: every Q-value starts at 0,
-    and the first gradients reach those layers, so learning starts as usual from there."""
+    """``state`` with `zero_outputs` applied to its online and target parameters."""
     def zeroed(params):
-        inner = dict(params["params"])
-        last = max(k for k in inner if k.startswith("Dense_"))  # the layer of 48 outputs
-        inner[last] = jax.tree.map(jnp.zeros_like, inner[last])
-        for name in [k for k in inner if k.startswith("GroundedHead")]:
-            inner[name] = {**inner[name], "q": jax.tree.map(jnp.zeros_like, inner[name]["q"])}
-        return {**params, "params": inner}
+        return {**params, "params": zero_outputs(params["params"])}
 
     return state.replace(params=zeroed(state.params), target_params=zeroed(state.target_params))
 

@@ -26,8 +26,8 @@ class Teaching:
         self.blocked_s = 0.0  # time spent inside non-blocking teacher calls (should stay ~0)
         self.sampled = self.labelled = 0
         self.decisions: list[int] = []  # keys of the option starts since the last log line
-        self.bounded = cfg.label_lag_frames >= 0 or cfg.label_lag_s >= 0
-        self.waiting: dict[int, tuple[int, int, float]] = {}  # env -> (key, env frame, time) of its open query
+        self.bounded = cfg.label_lag_frames >= 0
+        self.waiting: dict[int, tuple[int, int]] = {}  # env -> (key, env frame) of its open query
         self.wait_s, self.waits = 0.0, 0
         self.silenced = False  # queries stopped for good (the teacher annealed away)
         # The oracle's choice of an audited share of the queried states (for the logs only).
@@ -55,22 +55,20 @@ class Teaching:
             if query:
                 self.last_query[i] = env_frames[i]
                 if self.bounded:
-                    self.waiting[i] = (key, env_frames[i], t)
+                    self.waiting[i] = (key, env_frames[i])
         self.blocked_s += time.perf_counter() - t
 
     def bound_lag(self, env_frames: np.ndarray) -> None:
-        """Bounded-lag mode: wait for each queried label that is older than the bound, in
-        frames of its env or in seconds. Off by default (the loop never waits)."""
+        """Bounded-lag mode: wait for each queried label that is older than the bound in frames
+        of its env. Off by default (the loop never waits)."""
         if not self.waiting:
             return
         wait = getattr(self.teacher, "wait", None)  # teachers that answer at once have nothing to wait for
-        now = time.perf_counter()
         cfg = self.cfg
-        for i, (key, frame, since) in list(self.waiting.items()):
+        for i, (key, frame) in list(self.waiting.items()):
             if wait is None or wait(key, 0):
                 del self.waiting[i]
-            elif ((cfg.label_lag_frames >= 0 and env_frames[i] - frame >= cfg.label_lag_frames)
-                  or (cfg.label_lag_s >= 0 and now - since >= cfg.label_lag_s)):
+            elif env_frames[i] - frame >= cfg.label_lag_frames:
                 t = time.perf_counter()
                 # A request is bounded by its timeout and retries, so this wait ends.
                 wait(key, (cfg.llm.retries + 1) * (cfg.llm.timeout + cfg.llm.max_delay))
@@ -114,10 +112,13 @@ def teacher_scale(cfg: PlannerTrainConfig, frames: int) -> float:
 
 
 def bonus_scale(cfg: PlannerTrainConfig, frames: int) -> float:
-    return cfg.bonus * teacher_scale(cfg, frames)
+    """lambda now (0 with --advice prior: the teacher reaches the DQN only through its prior)."""
+    return 0.0 if cfg.advice.startswith("prior") else cfg.bonus * teacher_scale(cfg, frames)
 
 
 def margin_scale(cfg: PlannerTrainConfig, frames: int) -> float:
+    if cfg.advice.startswith("prior"):
+        return 0.0
     return teacher_scale(cfg, frames) if cfg.anneal_margin else 1.0
 
 
@@ -126,4 +127,4 @@ def teacher_heard(cfg: PlannerTrainConfig, frames: int) -> bool:
     Once the bonus and the margin loss are both annealed to 0 no new query is sent: an embedded
     LLM would otherwise hold a core to the end."""
     return (bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
-            or cfg.explore_advice > 0)
+            or cfg.explore_advice > 0 or cfg.advice.startswith("prior"))

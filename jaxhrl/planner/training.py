@@ -20,12 +20,11 @@ import numpy as np
 
 from jaxhrl.env import envs, grammar
 from jaxhrl.env.vecenv import VecEnv
-from jaxhrl.nets.planner import PlannerNet
-from jaxhrl.planner import dqn, qfilter
+from jaxhrl.planner import dqn, prior, qfilter
 from jaxhrl.planner.config import PlannerTrainConfig
 from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.heads import HeadSelector
-from jaxhrl.planner.learner import Learner, grid_shape
+from jaxhrl.planner.learner import Learner, grid_shape, planner_net
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.planner.replay import NStep, ReplayBuffer
 from jaxhrl.planner.teaching import Teaching, bonus_scale, margin_scale, teacher_heard
@@ -67,7 +66,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
                           stopwatch=clock)
     teaching = Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
-    selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice == "select" else None
+    selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice in ("select", "prior-select") else None
     if selector is not None:
         selector.restore(host.get("heads"))
     env_frames = np.zeros(cfg.num_envs, np.int64)
@@ -80,14 +79,14 @@ def train(cfg: PlannerTrainConfig) -> dict:
     # parameters that are exactly one frame behind the transitions (DQN is off-policy anyway).
     worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dqn-update")
     work, credit = [], 0.0
-    _compile_batch_sizes(runner, q_values, learner.state.params, cfg.mask_absent)
+    _compile_batch_sizes(runner, learner.heads(), cfg.mask_absent)
     try:
         while frames < cfg.frames:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
             idx = runner.pending()
             if len(idx):
                 with clock.part("planner_act"):
-                    greedy = _greedy(runner, idx, q_values, learner, selector, cfg.mask_absent)
+                    greedy = _greedy(runner, idx, learner, selector, cfg.mask_absent)
                     choices = _choose(runner, idx, q_values, learner.state.params, eps, rng, cfg.mask_absent,
                                       advisor, greedy)
                 runner.set_choices(idx, choices)
@@ -133,8 +132,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
             timing = clock.pop()
             t_eval = time.perf_counter()
-            acting = learner.state if selector is None or selector.best() == 0 else learner.critic
-            ev = evaluate_planner(greedy_dqn(q_values, acting.params, cfg.mask_absent), cfg.env, cfg.eval_episodes,
+            acting = learner.heads()[0 if selector is None else selector.best()]
+            ev = evaluate_planner(greedy_dqn(*acting, cfg.mask_absent), cfg.env, cfg.eval_episodes,
                                   skills, cfg.max_option_frames, cfg.gamma, mask_achieved=cfg.mask_achieved)
             last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
             last.update(timing, **{"time/eval_s": round(time.perf_counter() - t_eval, 3)})
@@ -161,8 +160,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
     return last or run.last_line()  # nothing done: a resumed, finished run reports its last line
 
 
-def _compile_batch_sizes(runner, q_values, params, mask_absent) -> None:
-    """Compile the skills' forward pass and the Q network for every batch size the loop will use
+def _compile_batch_sizes(runner, heads, mask_absent) -> None:
+    """Compile the skills' forward pass and each acting head's Q function for every batch size the loop will use
     before it starts (one env group or decision batch of each padded size), so that no compile
     lands inside a log interval's timing. Nothing is stepped and no random state is used."""
     n = runner.vec.num_envs
@@ -173,21 +172,23 @@ def _compile_batch_sizes(runner, q_values, params, mask_absent) -> None:
         for size in sizes:
             skills.act(runner.skill_params, skills.initial_carry(size), image[:size], np.full(size, choice, np.int32),
                        np.ones(size, bool), key, runner.greedy)
-    for size in sizes:
-        greedy_choices(runner, q_values, params, mask_absent, np.arange(size))
+    for values, params in heads:
+        for size in sizes:
+            greedy_choices(runner, values, params, mask_absent, np.arange(size))
 
 
-def _greedy(runner, idx, q_values, learner, selector, mask_absent):
+def _greedy(runner, idx, learner, selector, mask_absent):
     """(greedy choices, valid choices) of the envs ``idx``: the DQN's, or with a head selector
-    each env's acting network's."""
+    each env's acting head's (`Learner.heads`)."""
+    heads = learner.heads()
     if selector is None:
-        return greedy_choices(runner, q_values, learner.state.params, mask_absent, idx)
+        return greedy_choices(runner, *heads[0], mask_absent, idx)
     choices = np.zeros(len(idx), np.int64)
     valid = np.zeros((len(idx), grammar.NUM_CHOICES), bool)
-    for head, state in enumerate((learner.state, learner.critic)):
+    for head, (values, params) in enumerate(heads):
         rows = np.flatnonzero(selector.head[idx] == head)
         if len(rows):
-            choices[rows], valid[rows] = greedy_choices(runner, q_values, state.params, mask_absent, idx[rows])
+            choices[rows], valid[rows] = greedy_choices(runner, values, params, mask_absent, idx[rows])
     return choices, valid
 
 
@@ -225,10 +226,23 @@ def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) ->
 
 
 def load_planner(run_dir):
-    """(config, params, q_values) of a planner run's latest checkpoint (no optimiser is built)."""
+    """(config, params, Q function) of a planner run's latest checkpoint (no optimiser is built):
+    with a head selector (--advice select, prior-select) the head its saved windows rate best,
+    as the run's own evaluations used."""
     cfg = run_config.load(PlannerTrainConfig, run_dir)
-    net = PlannerNet(cfg.net)
+    net = planner_net(cfg)
     checkpointer = Checkpointer(pathlib.Path(run_dir) / "checkpoints")
-    params = checkpointer.restore_params()
-    checkpointer.close()
+    try:
+        params, step = checkpointer.restore_params_and_step()
+        head = 0
+        if cfg.advice in ("select", "prior-select"):
+            selector = HeadSelector(cfg.num_envs, cfg.seed)
+            selector.restore(checkpointer.restore_host(step).get("heads"))
+            head = selector.best()
+        if cfg.advice == "select" and head == 1:  # the critic: the companion after the advisor, if any
+            params, _ = checkpointer.restore_params_and_step(step, companion=int(cfg.explore_advice > 0))
+    finally:
+        checkpointer.close()
+    if cfg.advice == "prior-select" and head == 0:
+        return cfg, params, prior.make_imitation_values(net)
     return cfg, params, dqn.make_q_values(net)

@@ -160,8 +160,9 @@ class Checkpointer:
         that cannot); CheckpointError if none can, FileNotFoundError if there is none."""
         return self.restore_params_and_step(step)[0]
 
-    def restore_params_and_step(self, step=None):
-        """(params, step) of `restore_params`: which checkpoint it read."""
+    def restore_params_and_step(self, step=None, companion: int | None = None):
+        """(params, step) of `restore_params`: which checkpoint it read. ``companion`` i: the
+        params of a saved tuple's i-th companion state instead of the main state's."""
         steps = [step] if step is not None else self.all_steps()[::-1]
         if not steps:
             raise FileNotFoundError(f"no checkpoint in {self.directory}")
@@ -171,7 +172,7 @@ class Checkpointer:
                 out = self._manager.restore(s, args=ocp.args.Composite(
                     state=ocp.args.StandardRestore(), host=ocp.args.JsonRestore()))
                 verify(out.state, dict(out.host), s, self.directory)
-                params = out.state["params"]
+                params = (out.state if companion is None else out.state[f"{COMPANION}{companion}"])["params"]
             except Exception as err:  # noqa: BLE001 - any damage: try the next older checkpoint
                 reasons.append(f"checkpoint {self.directory / str(s)} is unreadable ({describe(err)})")
                 continue

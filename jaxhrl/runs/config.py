@@ -126,8 +126,8 @@ def load_json(run_dir) -> dict:
 def load(cls, run_dir):
     """The config saved in ``<run_dir>/config.json``; ConfigError (naming the file) if it is damaged."""
     path = pathlib.Path(run_dir) / "config.json"
-    data = with_keys_added(cls, load_json(run_dir))
     try:
+        data = with_keys_removed(cls, with_keys_added(cls, load_json(run_dir)))
         cfg = from_json(cls, data)
         check_ranges(cfg, prefix="", sep="_")
         return cfg
@@ -145,6 +145,22 @@ def with_keys_added(cls, data):
             node = node.get(name) if isinstance(node, dict) else None
         if isinstance(node, dict) and key not in node:
             node[key] = value
+    return data
+
+
+def with_keys_removed(cls, data):
+    """``data`` without ``cls.KEYS_REMOVED`` (dotted key -> the value every run had; optional):
+    options that are gone, whose one value is now how the code always behaves. A run saved with
+    another value cannot be repeated by this code: ConfigError."""
+    for dotted, value in getattr(cls, "KEYS_REMOVED", {}).items():
+        *parents, key = dotted.split(".")
+        node = data
+        for name in parents:
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key in node:
+            if node[key] != value:
+                raise ConfigError(f"{key} is {node[key]!r}: that option is gone (only {value!r} is left)")
+            del node[key]
     return data
 
 

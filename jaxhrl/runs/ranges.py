@@ -2,7 +2,7 @@
 
 `check_ranges` checks every number of a config (nested configs and tuples included) against
 its range before a program writes anything, and again when a saved config is loaded: a number is
-positive unless `RANGES` (or the field's ``metadata["range"]``) says otherwise, and never NaN or
+positive unless `RANGES` says otherwise, and never NaN or
 infinite. A new numeric option is thus checked from the start; one that may be 0 or negative
 needs its entry.
 """
@@ -76,7 +76,6 @@ RANGES: dict[str, Range] = {
     "bonus": NON_NEGATIVE,
     "margin_weight": NON_NEGATIVE,  # 0: the teacher acts through the bonus only (the paper)
     "bonus_anneal_frames": NON_NEGATIVE,  # 0: no annealing
-    "target_period": NON_NEGATIVE,  # 0: Polyak averaging instead
     "target_tau": Range(0, 1),
     "eps_start": FRACTION,
     "eps_end": FRACTION,
@@ -86,14 +85,16 @@ RANGES: dict[str, Range] = {
     "max_delay": NON_NEGATIVE,
     "breaker_cooldown": NON_NEGATIVE,
     "label_lag_frames": Range(-1, None, True),  # -1: never wait for a label
-    "label_lag_s": Range(-1, None, True),
     "bot_accuracy": FRACTION,
+    "explore_advice": FRACTION,
+    "filter_delta": FRACTION,
+    "audit_fraction": FRACTION,
+    "prior_weight": POSITIVE,
+    "PlannerThroughputArgs.frames": Range(32, None, True),  # two frames of its 16 envs
 }
 
 
 def range_of(cls, field: dataclasses.Field) -> Range:
-    if "range" in field.metadata:
-        return field.metadata["range"]
     return RANGES.get(f"{cls.__name__}.{field.name}", RANGES.get(field.name, POSITIVE))
 
 

@@ -61,6 +61,21 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("advice,logged", [("prior", "loss/prior_accuracy"), ("prior-select", "select/eval_head"),
+                                           ("select", "select/eval_head")])
+def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
+    run_dir = tmp_path / "run"
+    out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
+              "--run-dir", str(run_dir))
+    assert out.returncode == 0, out.stderr
+    line = lines_of(run_dir)[-1]
+    assert line[logged] is not None and line["planner/bonus_scale"] == (0.0 if advice.startswith("prior") else 0.1)
+    out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "2")
+    assert out.returncode == 0, out.stderr
+    assert last_line(out.stdout)["episodes"] == 2
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id,episodes", [("BabyAI-GoToObj-v0", 4), ("BabyAI-GoToLocal-v0", 4),
                                              ("BabyAI-GoToImpUnlock-v0", 2)])
 def test_bot_planner_prints_the_evaluation_line_on_any_grid(env_id, episodes, capsys):

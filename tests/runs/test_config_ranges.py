@@ -16,7 +16,8 @@ from jaxhrl.runs import ranges
 
 
 def programs():
-    from jaxhrl.benchmarks import ablation, figure4, skill_failures, skills, teacher, teacher_fps, throughput
+    from jaxhrl.benchmarks import (ablation, figure4, planner_throughput, skill_failures, skills, teacher, teacher_fps,
+                                   throughput)
     from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
     from jaxhrl.programs import eval_planner, eval_skill
     from jaxhrl.skills.config import FlatTrainConfig, SkillTrainConfig
@@ -36,6 +37,7 @@ def programs():
         "bench-ablation": (ablation.AblationConfig, []),
         "bench-teacher": (teacher.Args, []),
         "bench-teacher-fps": (teacher_fps.TeacherFpsConfig, []),
+        "bench-planner-throughput": (planner_throughput.PlannerThroughputArgs, []),
     }
 
 
@@ -127,4 +129,17 @@ def test_a_saved_config_with_a_number_out_of_range_is_a_config_error(tmp_path):
     data["dqn"]["batch_size"] = 0
     (tmp_path / "config.json").write_text(json.dumps(data))
     with pytest.raises(run_config.ConfigError, match="dqn.batch_size must be positive"):
+        run_config.load(PlannerTrainConfig, tmp_path)
+
+
+def test_a_run_saved_with_a_removed_option_loads_if_it_had_the_value_left_and_else_says_why(tmp_path):
+    from jaxhrl.planner.config import PlannerTrainConfig
+
+    data = run_config.to_json(PlannerTrainConfig())
+    data["label_lag_s"], data["dqn"]["target_period"] = -1.0, 0  # what every run saved before their removal had
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert run_config.load(PlannerTrainConfig, tmp_path) == PlannerTrainConfig()
+    data["dqn"]["target_period"] = 100
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    with pytest.raises(run_config.ConfigError, match="target_period is 100: that option is gone"):
         run_config.load(PlannerTrainConfig, tmp_path)

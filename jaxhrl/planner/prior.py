@@ -1,0 +1,99 @@
+"""The teacher as a Q-prior: advice that cannot change which policy is optimal.
+
+The agreement bonus and the margin loss write the teacher into the Q-values' targets, so a
+teacher that is wrong in the same way in every state (the embedded LLM names the mission's object
+even when a locked door is in the way) teaches its own mistake, and what it taught outlasts the
+teaching. Here the teacher only sets where the Q-values start:
+
+    Q(s, a) = Q_theta(s, a) + w * p(a | s)
+
+``p`` is a second network of the planner's architecture, the prior, trained by cross-entropy to
+say whether the teacher would choose ``a`` in ``s`` (one sigmoid per choice, so no softmax over
+choices that the grid may not hold). The TD loss (the usual double-DQN target on the
+environment's reward alone, no bonus, no margin) trains ``Q_theta`` through the sum, with the
+prior's gradient stopped. The sum is what acts and what is evaluated, so evaluation needs no
+teacher: the prior has learnt it.
+
+Why it is safe: the TD fixed point of the sum is the environment's optimal Q, whatever ``p`` is,
+so ``Q_theta`` learns ``Q* - w p``, i.e. it learns around the prior (Wiewiora et al., 2003:
+look-ahead advice, a state-action potential, leaves the optimal policy unchanged; Q-learning
+from a potential is Q-learning from an initial Q). Why it helps: before the returns say
+anything the greedy choice is the teacher's, as with the margin loss, so a right teacher starts
+the planner where the teacher is; a wrong label's inflated value is bootstrapped away as soon as
+the option it names is played and pays nothing (an option that fails runs its 64 frames and
+discounts by 0.99^64 = 0.53 each time).
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxhrl.nets.planner import PlannerNet, PlannerNetConfig
+from jaxhrl.planner.dqn import masked
+from jaxhrl.planner.qfilter import zero_outputs
+
+
+class PriorQNet(nn.Module):
+    """``Q_theta + weight * sigmoid(prior logits)`` with the prior's gradient stopped; the same
+    call signature as `PlannerNet`, so acting, evaluation and checkpoints treat it as one."""
+
+    cfg: PlannerNetConfig
+    weight: float
+
+    def setup(self):
+        self.q = PlannerNet(self.cfg)
+        self.prior = PlannerNet(self.cfg)
+
+    def __call__(self, grid, tokens, mask):
+        return self.q(grid, tokens, mask) + self.weight * jax.nn.sigmoid(jax.lax.stop_gradient(
+            self.prior(grid, tokens, mask)))
+
+    def prior_logits(self, grid, tokens, mask):
+        return self.prior(grid, tokens, mask)
+
+
+def flat_start(state):
+    """``state`` (a `PriorQNet`'s DQN state) with the DQN part's outputs zeroed (`zero_outputs`),
+    in its online and target parameters: until the returns say otherwise the acting choice is
+    the prior's, i.e. the teacher's as far as the prior has learnt it, not the random
+    initialisation's."""
+    def zeroed(params):
+        return {**params, "params": {**params["params"], "q": zero_outputs(params["params"]["q"])}}
+
+    return state.replace(params=zeroed(state.params), target_params=zeroed(state.target_params))
+
+
+def prior_loss(logits, valid, label, has_label):
+    """(mean binary cross-entropy, accuracy) over the labelled states whose label is a valid
+    choice: the label's sigmoid towards 1, every other valid choice's towards 0, summed over the
+    choices (so one state weighs as much as one softmax cross-entropy); accuracy: the label has
+    the largest logit among the valid choices."""
+    lab = jnp.maximum(label, 0)
+    usable = (has_label * jnp.take_along_axis(valid, lab[:, None], -1)[:, 0]).astype(logits.dtype)
+    target = jax.nn.one_hot(lab, logits.shape[-1], dtype=logits.dtype)
+    per_choice = -(target * jax.nn.log_sigmoid(logits) + (1 - target) * jax.nn.log_sigmoid(-logits))
+    per_state = (per_choice * valid).sum(-1)
+    right = (jnp.argmax(jnp.where(valid, logits, -jnp.inf), -1) == lab).astype(logits.dtype)
+    count = jnp.maximum(usable.sum(), 1.0)
+    return (usable * per_state).sum() / count, (usable * right).sum() / count
+
+
+def make_imitation_values(net: PriorQNet):
+    """Jitted ``values(params, grid, tokens, mask, valid) -> [B, 48]``: the prior's logits with
+    invalid choices masked, so that its argmax is the teacher's choice as the prior has learnt
+    it (the head that imitates, for --advice prior-select)."""
+    return jax.jit(lambda params, grid, tokens, mask, valid: masked(
+        net.apply(params, grid, tokens, mask, method=PriorQNet.prior_logits), valid))
+
+
+def prior_term(net: PriorQNet):
+    """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label) -> (loss, metrics)``."""
+
+    def term(params, batch, label, has_label):
+        logits = net.apply(params, batch.grid, batch.tokens, batch.mask, method=PriorQNet.prior_logits)
+        loss, accuracy = prior_loss(logits, batch.valid, label, has_label)
+        return loss, {"prior_loss": loss, "prior_accuracy": accuracy}
+
+    return term

@@ -1,0 +1,87 @@
+"""The teacher as a Q-prior: the acting Q-values are the DQN's plus the prior's, the TD loss
+never moves the prior, the labels never move the DQN, and the prior learns the teacher."""
+
+import jax
+import numpy as np
+import pytest
+
+from jaxhrl.planner import dqn, prior
+from jaxhrl.planner.config import PlannerTrainConfig
+from jaxhrl.planner.learner import Learner
+from jaxhrl.planner.teaching import bonus_scale, margin_scale, teacher_heard
+from tests.planner.test_advice_mechanisms import TINY, _batch
+
+
+def _fresh(weight=0.5, seed=0):
+    net = prior.PriorQNet(TINY, weight)
+    return net, dqn.init_dqn_state(net, dqn.DQNConfig(margin_weight=0.0), (6, 6, 6), jax.random.key(seed))
+
+
+def test_the_acting_q_values_are_the_dqns_plus_weight_times_the_priors_confidence():
+    net, state = _fresh(weight=0.7)
+    batch = _batch(np.random.default_rng(0))
+    inputs = (batch.grid, batch.tokens, batch.mask)
+    q = net.apply(state.params, *inputs, method=lambda m, *x: m.q(*x))
+    logits = net.apply(state.params, *inputs, method=prior.PriorQNet.prior_logits)
+    np.testing.assert_allclose(net.apply(state.params, *inputs), q + 0.7 * jax.nn.sigmoid(logits), rtol=1e-6)
+
+
+def test_td_moves_only_the_dqn_and_the_labels_only_the_prior():
+    net, state = _fresh()
+    batch = _batch(np.random.default_rng(1))
+    cfg = dqn.DQNConfig(margin_weight=0.0)
+    label = np.full(8, 3, np.int32)
+    td_only = dqn.make_dqn_update(net, cfg)
+    with_prior = dqn.make_dqn_update(net, cfg, prior.prior_term(net))
+    before = jax.device_get(state.params)
+    after_td, _ = td_only(_fresh()[1], batch, label, np.ones(8, bool), 0.0, False, 0.0)
+    after_labels, metrics = with_prior(_fresh()[1], batch, label, np.ones(8, bool), 0.0, False, 0.0)
+    changed = lambda a, b: any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))  # noqa: E731
+    inner = lambda p, part: p["params"][part]  # noqa: E731
+    assert changed(inner(after_td.params, "q"), inner(before, "q"))
+    assert not changed(inner(after_td.params, "prior"), inner(before, "prior"))  # the sum's prior gradient is stopped
+    assert changed(inner(after_labels.params, "prior"), inner(before, "prior"))
+    # Adam's first step depends on the gradient's sign only, so the DQN's step is the same with labels
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-9),
+                 inner(after_labels.params, "q"), inner(after_td.params, "q"))
+    assert float(metrics["prior_loss"]) > 0
+
+
+def test_the_prior_loss_counts_valid_labelled_states_only_and_sums_over_valid_choices():
+    logits = np.zeros((3, 4), np.float32)
+    valid = np.array([[1, 1, 0, 0], [1, 1, 1, 1], [1, 0, 1, 1]], bool)
+    label = np.array([0, 2, 1], np.int32)  # the third label is not a valid choice
+    has = np.array([True, False, True])
+    loss, accuracy = prior.prior_loss(logits, valid, label, has)
+    np.testing.assert_allclose(float(loss), 2 * np.log(2), rtol=1e-6)  # one state, two valid choices at p = 0.5
+    assert float(accuracy) == 1.0  # a tie goes to the first valid choice, the label
+
+
+def test_the_prior_learns_a_teacher_that_names_one_choice_and_the_sum_then_prefers_it():
+    net, state = _fresh(weight=1.0)
+    batch = _batch(np.random.default_rng(2))
+    batch = batch._replace(reward=np.zeros(8, np.float32), discount=np.zeros(8, np.float32))  # returns say nothing
+    update = dqn.make_dqn_update(net, dqn.DQNConfig(margin_weight=0.0, lr=3e-3), prior.prior_term(net))
+    label = np.full(8, 5, np.int32)
+    for _ in range(150):
+        state, metrics = update(state, batch, label, np.ones(8, bool), 0.0, False, 0.0)
+    assert float(metrics["prior_accuracy"]) == 1.0
+    q = np.asarray(net.apply(state.params, batch.grid, batch.tokens, batch.mask))
+    assert (q.argmax(-1) == 5).all()
+
+
+def test_with_the_prior_the_teacher_adds_no_bonus_nor_margin_but_is_still_asked():
+    cfg = PlannerTrainConfig(teacher="mission", advice="prior", bonus=0.1)
+    assert bonus_scale(cfg, 0) == 0.0 and margin_scale(cfg, 0) == 0.0
+    assert teacher_heard(cfg, 10**9)
+
+
+@pytest.mark.parametrize("advice", ["prior"])
+def test_a_checkpoint_round_trip_keeps_the_prior(advice):
+    cfg = PlannerTrainConfig(teacher="mission", advice=advice, env="BabyAI-GoToObj-v0", net=TINY)
+    learner = Learner(cfg)
+    assert set(learner.state.params["params"]) == {"q", "prior"}
+    saved = learner.to_save()
+    other = Learner(cfg)
+    other.restore(saved)
+    jax.tree.map(np.testing.assert_array_equal, other.state.params, learner.state.params)
