@@ -1,7 +1,7 @@
 """Vectorised (numpy) egocentric views and full grids, bit-identical to minigrid's own code.
 
 minigrid builds every observation in pure Python (``Grid.slice``, ``rotate_left``,
-``process_vis``, ``encode``): about 87% of a step. Here each env's grid is kept as an encoded,
+``process_vis``, ``encode``): most of a step. Here each env's grid is kept as an encoded,
 wall-padded numpy array, refreshed only where a step can change it (the cell in front of the
 agent after pickup, drop or toggle) and re-encoded on reset. A batch of views is then one
 fancy-indexing gather plus a row-by-row visibility sweep over all envs at once.

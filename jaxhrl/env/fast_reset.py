@@ -1,8 +1,7 @@
 """Cheaper BabyAI resets that generate exactly the same levels.
 
-A GoToImpUnlock reset costs about as much as 20 steps, and 40% of it is
-``RoomGridLevel.check_objs_reachable``: a pure-Python flood fill run on every rejection-sampling
-attempt. `check_objs_reachable` below computes the same answer with `reachability.region`'s vectorised
+A BabyAI reset spends much of its time in ``RoomGridLevel.check_objs_reachable``: a pure-Python
+flood fill run on every rejection-sampling attempt. `check_objs_reachable` below computes the same answer with `reachability.region`'s vectorised
 flood fill. It
 draws no random numbers, so installing it changes no level (a test checks levels seed by seed).
 """

@@ -52,8 +52,8 @@ class LevelSpec:
     room_size: int = 8
     max_steps: int = 0
     """Episode time limit, or 0: BabyAI's (4 x room_size^2 x rooms: 576 on 3x3 grids). The far
-    levels use 128, the commanded benchmark's budget: a 576-step limit spent most frames on
-    failed wandering (4 finished episodes per 2,560-frame rollout at 17% success)."""
+    levels use 128, the commanded benchmark's budget: a 576-step limit spends most frames on
+    failed wandering."""
     strict: bool = False
     """Pickup only: picking up another object fails the episode (BabyAI's strict pickup); on
     non-strict levels a wrong pickup only costs time until the episode ends."""

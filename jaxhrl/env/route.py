@@ -1,8 +1,8 @@
 """A shortest-route expert for a grammar goal, for skills that see the whole grid.
 
 The BabyAI bot replans from scratch at every step (a breadth-first search over its whole map
-and an object search): with the whole grid known that is 80 % of an imitation step's time here,
-and it explores, which an agent that sees everything need not imitate. This expert is a pure
+and an object search): with the whole grid known that is most of an imitation step's time, and
+it explores, which an agent that sees everything need not imitate. This expert is a pure
 function of the state (the encoded grid, the agent's pose, what it carries) and the goal, so the
 same state always gets the same action:
 

@@ -6,9 +6,8 @@ the mission names" is computed per cell), a per-cell layer (and optional 3x3 con
 and max + mean pooling over cells make the result independent of the grid's size.
 
 Small on purpose: the update runs three passes (s online, s' online and target) over a batch of
-grids of 22x22 cells; with 64 grids, 3x3 convolutions of 32 and 64 channels cost 243 ms per
-update here, and a per-cell layer of 64 after 32-wide embeddings 77 ms; 32 grids with 16 and 32
-take 18 ms (all measured with the other core busy). What the choices depend on (which doors are locked, which keys
+grids of 22x22 cells, and convolutions or wide per-cell layers multiply that cost on a CPU
+(docs/design.md). What the choices depend on (which doors are locked, which keys
 exist, what is carried, where the mission's object is) is per-cell information that pooling keeps.
 """
 
@@ -95,8 +94,8 @@ class GroundedHead(nn.Module):
 
 class MissionEncoder(nn.Module):
     """Mission tokens [B, L] -> [B, goal]: word + position embeddings, masked mean and max, a
-    Dense. Order-aware enough for BabyAI missions, and without the GRU's sequential scan, which
-    cost 4 of 12 ms of a 64-grid forward pass here (XLA:CPU pays per scan step)."""
+    Dense. Order-aware enough for BabyAI missions, and without a GRU's sequential scan, which
+    XLA:CPU pays for per step."""
 
     cfg: PlannerNetConfig
 

@@ -3,7 +3,7 @@ teacher's labels, so that the teacher can steer exploration without touching the
 
 The agreement bonus and the margin loss put the teacher into what the DQN learns: where its
 labels are wrong, the Q-values learn the wrong thing, and what was learnt outlasts the teaching
-(measured in docs/results.md: the LLM-taught DQN stays below pure DQN at 1e6 frames even when the
+(docs/results.md: the LLM-taught DQN stays below pure DQN at 1e6 frames even when the
 teaching ends at 100k). The advisor is trained by cross-entropy on the labelled states of the
 replay batches (the labels merged as for the bonus) and read only when the planner explores: an
 exploratory choice is then drawn from the advisor's softmax over the valid choices instead of

@@ -38,7 +38,7 @@ class EpisodeStats:
 @dataclasses.dataclass
 class _TimeLimitEnds:
     """Final observations (and LSTM carries) of episodes cut by the time limit during a rollout,
-    valued in one network call at its end: one call per such step was ~15% of a GoToObj rollout."""
+    valued in one network call at its end, not one call per such step."""
 
     t: list = dataclasses.field(default_factory=list)
     env: list = dataclasses.field(default_factory=list)

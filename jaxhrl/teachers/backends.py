@@ -30,7 +30,7 @@ class EmbeddedBackend:
     """llama.cpp in this process, greedy and grammar-constrained.
 
     ``n_threads`` defaults to 1: with 2 threads and one core busy elsewhere (the RL loop, pytest)
-    llama.cpp's spinning barrier makes a call 5-10x slower (measured on 2 cores).
+    llama.cpp's spinning barrier makes a call several times slower.
     One model, one lock: a Llama context is not thread-safe, and one context keeps the last
     prompt's KV cache, so consecutive calls reuse the constant system prefix."""
 

@@ -7,7 +7,7 @@ the room layout is read from the env
 3x3 of "7 by 7" rooms; every door line names the room it leads to; the agent's position,
 direction, the cell it stands on and the carried object are stated; the answer format is
 described as valid JSON. There is **no concrete example answer**: with one, small models copy it
-for every mission (measured: 0 of 6 sensible answers with one).
+for every mission.
 
 Layout for a backend's KV prefix cache: the constant instructions are the system message, the
 state follows in the user message, and the mission comes last, so a new state re-evaluates only
