@@ -67,7 +67,7 @@ def test_the_prior_learns_a_teacher_that_names_one_choice_and_the_sum_then_prefe
         state, metrics = update(state, batch, label, np.ones(8, bool), 0.0, False, 0.0)
     assert float(metrics["prior_accuracy"]) == 1.0
     q = np.asarray(net.apply(state.params, batch.grid, batch.tokens, batch.mask))
-    assert (q.argmax(-1) == 5).all()
+    assert (q.argmax(-1) == 5).all() and float(metrics["prior_agreement"]) == 1.0
 
 
 def test_with_the_prior_the_teacher_adds_no_bonus_nor_margin_but_is_still_asked():
