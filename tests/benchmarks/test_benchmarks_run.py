@@ -73,8 +73,10 @@ def test_skill_act_compares_grouped_and_all_four():
 
 
 def test_skill_pilot_trains_and_reports_a_candidate(tmp_path):
-    line = bench("skill_pilot", "--candidates", "basic", "--cpu-seconds", 20, "--episodes", 2,
-                 "--log-interval", 512, "--run-root", tmp_path)
+    # The budget is process CPU time, compiles included: enough for a few log intervals even
+    # when another job shares the cores.
+    line = bench("skill_pilot", "--candidates", "basic", "--cpu-seconds", 45, "--episodes", 2,
+                 "--log-interval", 256, "--run-root", tmp_path)
     assert set(line["candidates"]) == {"basic"} and line["candidates"]["basic"]["frames"] > 0
     assert (tmp_path / "pilot.png").stat().st_size > 0
 
