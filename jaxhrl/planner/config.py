@@ -13,6 +13,9 @@ from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
 from jaxhrl.teachers.cache import LLMConfig
 
 
+PRIOR_ADVICE = ("prior", "prior-select")  # the --advice modes that hear the teacher through a Q-prior
+
+
 @dataclasses.dataclass(frozen=True)
 class PlannerTrainConfig:
     # What a run saved before these options existed ran with (their defaults changed when they

@@ -119,7 +119,8 @@ def margin_loss(q, valid, label, has_label, margin: float):
 def make_dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
     """Jitted ``update(state, batch, label, has_label, lam, literal, margin_scale=1) -> (state, metrics)``;
     ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing it does not recompile).
-    ``extra_loss(params, batch, label, has_label) -> (loss, metrics)``: a term added to the loss
+    ``extra_loss(params, batch, label, has_label, q) -> (loss, metrics)``: a term added to the loss
+    (``q``: the batch's Q-values, already computed, so the term need not run the network again)
     (the Q-prior's, `prior`)."""
     return jax.jit(dqn_update(net, cfg, extra_loss), donate_argnums=0)
 
@@ -151,7 +152,7 @@ def dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
                 loss = loss + cfg.margin_weight * margin_scale * margin
                 metrics.update(loss=loss, margin_loss=margin)
             if extra_loss is not None:
-                extra, extra_metrics = extra_loss(params, batch, label, has_label)
+                extra, extra_metrics = extra_loss(params, batch, label, has_label, jax.lax.stop_gradient(q))
                 loss = loss + extra
                 metrics.update(extra_metrics, loss=loss)
             return loss, metrics

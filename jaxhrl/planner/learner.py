@@ -12,10 +12,7 @@ import numpy as np
 from jaxhrl.env import envs
 from jaxhrl.nets.planner import PlannerNet
 from jaxhrl.planner import advice, dqn, prior, qfilter
-from jaxhrl.planner.config import PlannerTrainConfig
-
-
-PRIOR_ADVICE = ("prior", "prior-select")
+from jaxhrl.planner.config import PRIOR_ADVICE, PlannerTrainConfig
 
 
 def planner_net(cfg: PlannerTrainConfig):

@@ -89,15 +89,14 @@ def make_imitation_values(net: PriorQNet):
 
 
 def prior_term(net: PriorQNet):
-    """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label) -> (loss, metrics)``;
+    """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q) -> (loss, metrics)``;
     metrics: the prior's loss and accuracy on the labelled states, and ``prior_agreement``."""
 
-    def term(params, batch, label, has_label):
+    def term(params, batch, label, has_label, q):
         logits = net.apply(params, batch.grid, batch.tokens, batch.mask, method=PriorQNet.prior_logits)
         loss, accuracy = prior_loss(logits, batch.valid, label, has_label)
         # How much the teacher still decides: the share of the batch's states whose acting choice
         # (the sum's greedy one) is the prior's own.
-        q = jax.lax.stop_gradient(net.apply(params, batch.grid, batch.tokens, batch.mask))
         same = jnp.argmax(masked(q, batch.valid), -1) == jnp.argmax(masked(logits, batch.valid), -1)
         return loss, {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}
 

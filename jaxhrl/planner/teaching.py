@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from jaxhrl.planner.config import PlannerTrainConfig
+from jaxhrl.planner.config import PRIOR_ADVICE, PlannerTrainConfig
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.teachers.bot import bot_choice
 
@@ -113,11 +113,11 @@ def teacher_scale(cfg: PlannerTrainConfig, frames: int) -> float:
 
 def bonus_scale(cfg: PlannerTrainConfig, frames: int) -> float:
     """lambda now (0 with --advice prior: the teacher reaches the DQN only through its prior)."""
-    return 0.0 if cfg.advice.startswith("prior") else cfg.bonus * teacher_scale(cfg, frames)
+    return 0.0 if cfg.advice in PRIOR_ADVICE else cfg.bonus * teacher_scale(cfg, frames)
 
 
 def margin_scale(cfg: PlannerTrainConfig, frames: int) -> float:
-    if cfg.advice.startswith("prior"):
+    if cfg.advice in PRIOR_ADVICE:
         return 0.0
     return teacher_scale(cfg, frames) if cfg.anneal_margin else 1.0
 
@@ -127,4 +127,4 @@ def teacher_heard(cfg: PlannerTrainConfig, frames: int) -> bool:
     Once the bonus and the margin loss are both annealed to 0 no new query is sent: an embedded
     LLM would otherwise hold a core to the end."""
     return (bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
-            or cfg.explore_advice > 0 or cfg.advice.startswith("prior"))
+            or cfg.explore_advice > 0 or cfg.advice in PRIOR_ADVICE)
