@@ -36,7 +36,8 @@ class AblationConfig:
     env: str = "BabyAI-GoToImpUnlock-v0"
     teachers: tuple[str, ...] = ("none", "llm", "bot")
     """Arms: none, llm, bot, mission, or bot@P (the bot oracle right with probability P in [0, 1]),
-    each optionally +ADVICE (direct, q-filter, select, prior, prior-select: train/planner.py --advice)."""
+    each optionally +ADVICE (direct, q-filter, select, prior, prior-select, tiebreak: train/planner.py
+    --advice)."""
     seeds: tuple[int, ...] = (1, 2, 3)
     frames: int = 1_000_000
     """Frame budget of every run."""
@@ -50,7 +51,7 @@ class AblationConfig:
 
 
 TEACHERS = ("none", "llm", "bot", "mission")
-ADVICE = ("direct", "q-filter", "select", "prior", "prior-select")
+ADVICE = ("direct", "q-filter", "select", "prior", "prior-select", "tiebreak")
 
 
 def arm_args(arm: str) -> tuple[str, ...]:

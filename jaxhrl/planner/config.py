@@ -13,7 +13,7 @@ from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
 from jaxhrl.teachers.cache import LLMConfig
 
 
-PRIOR_ADVICE = ("prior", "prior-select")  # the --advice modes that hear the teacher through a Q-prior
+PRIOR_ADVICE = ("prior", "prior-select", "tiebreak")  # the --advice modes that hear the teacher through a prior
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +75,7 @@ class PlannerTrainConfig:
     learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
-    advice: Literal["direct", "q-filter", "select", "prior", "prior-select"] = "direct"
+    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak"] = "direct"
     """How the labels reach the DQN. direct: the bonus and the margin loss on every labelled
     transition. q-filter: only where a critic trained on the environment's reward alone rates the
     label within --filter-delta of its best choice (`planner/qfilter.py`): a label that the
@@ -87,13 +87,18 @@ class PlannerTrainConfig:
     Q-values start but cannot change which policy is optimal (`planner/prior.py`). prior-select:
     the prior as with prior, and each episode played either by the prior's own choice (the
     teacher as learnt) or by the sum, whichever's recent episodes succeed more often, evaluation
-    too (as with select)."""
+    too (as with select). tiebreak: the prior learns the teacher's choices as with prior, the
+    Q-values learn by TD on the environment's reward alone without it (pure DQN's), and the
+    planner, in training and evaluation, takes the prior's choice wherever its Q-value is within
+    --filter-delta of the best, else the best: the teacher breaks the near ties, the returns veto
+    it where they show it wrong."""
     prior_weight: float = 0.5
     """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
     (returns are at most 1)."""
     filter_delta: float = 0.05
     """--advice q-filter: how far below the critic's best choice a label may be rated and still
-    pass (returns are at most 1)."""
+    pass; tiebreak: how far below the best Q-value the prior's choice may be and still be taken
+    (returns are at most 1)."""
     audit_fraction: float = 0.0
     """Share of the queried states whose bot-oracle choice is also computed, for the logs only:
     with --advice q-filter, the pass rates of the labels that are and are not the oracle's

@@ -18,8 +18,8 @@ from jaxhrl.planner.config import PRIOR_ADVICE, PlannerTrainConfig
 def planner_net(cfg: PlannerTrainConfig):
     """The network whose Q-values act: the DQN's, or with ``--advice prior`` (or prior-select)
     the sum of it and the teacher's prior (`prior.PriorQNet`)."""
-    if cfg.advice in PRIOR_ADVICE:
-        return prior.PriorQNet(cfg.net, cfg.prior_weight)
+    if cfg.advice in PRIOR_ADVICE:  # tiebreak: the prior beside pure DQN's Q-values, not added to them
+        return prior.PriorQNet(cfg.net, 0.0 if cfg.advice == "tiebreak" else cfg.prior_weight)
     return PlannerNet(cfg.net)
 
 
@@ -42,6 +42,8 @@ class Learner:
             self.state = prior.flat_start(self.state)
             self.imitation_values = prior.make_imitation_values(self.net)
         self.q_values = dqn.make_q_values(self.net)
+        if cfg.advice == "tiebreak":
+            self.q_values = prior.make_tiebreak_values(self.net, cfg.filter_delta)
         self.critic = None
         if cfg.advice in ("q-filter", "select"):
             self.critic = qfilter.flat_start(dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed + 3)))
@@ -49,7 +51,8 @@ class Learner:
                                                         gate=cfg.advice == "q-filter")
         elif cfg.advice in PRIOR_ADVICE:  # the teacher only through the prior: no margin loss (nor bonus)
             self._update = dqn.make_dqn_update(self.net, dataclasses.replace(cfg.dqn, margin_weight=0.0),
-                                               prior.prior_term(self.net))
+                                               prior.prior_term(self.net, cfg.filter_delta if cfg.advice == "tiebreak"
+                                                                else None))
         else:
             self._update = dqn.make_dqn_update(self.net, cfg.dqn)
         self.advisor = Advisor(cfg, self.net) if cfg.explore_advice > 0 else None

@@ -22,6 +22,16 @@ anything the greedy choice is the teacher's, as with the margin loss, so a right
 the planner where the teacher is; a wrong label's inflated value is bootstrapped away as soon as
 the option it names is played and pays nothing (an option that fails runs its 64 frames and
 discounts by 0.99^64 = 0.53 each time).
+
+The same reason makes a right teacher's lead short: the first TD targets of every choice
+bootstrap from the prior at the next state alike, so after a few updates the prior at ``s`` no
+longer decides at ``s``. ``--advice tiebreak`` keeps the teacher where the returns cannot tell it
+wrong: the Q-values learn by TD alone (weight 0: no sum, the prior beside them) and the acting
+choice is the prior's whenever its Q-value is within ``delta`` of the best, else the best
+(`make_tiebreak_values`). What the Q-values learn does not depend on the teacher except through
+which choices get played, and the policy never gives up more than ``delta`` of its own
+estimated value at a decision; a label whose option the returns show to be worse (a failed
+option costs about half the state's value) stops being followed, state by state.
 """
 
 from __future__ import annotations
@@ -47,8 +57,13 @@ class PriorQNet(nn.Module):
         self.prior = PlannerNet(self.cfg)
 
     def __call__(self, grid, tokens, mask):
+        if self.weight == 0 and not self.is_initializing():  # tiebreak: the prior does not enter Q
+            return self.q(grid, tokens, mask)
         return self.q(grid, tokens, mask) + self.weight * jax.nn.sigmoid(jax.lax.stop_gradient(
             self.prior(grid, tokens, mask)))
+
+    def q_and_prior_logits(self, grid, tokens, mask):
+        return self(grid, tokens, mask), self.prior(grid, tokens, mask)
 
     def prior_logits(self, grid, tokens, mask):
         return self.prior(grid, tokens, mask)
@@ -88,9 +103,32 @@ def make_imitation_values(net: PriorQNet):
         net.apply(params, grid, tokens, mask, method=PriorQNet.prior_logits), valid))
 
 
-def prior_term(net: PriorQNet):
+def make_tiebreak_values(net: PriorQNet, delta: float):
+    """Jitted ``values(params, grid, tokens, mask, valid) -> [B, 48]`` whose argmax is the
+    tiebreak choice: the masked Q-values, with the prior's choice raised above the best where its
+    own Q-value is within ``delta`` of it (the values are read for their argmax only)."""
+
+    def values(params, grid, tokens, mask, valid):
+        q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
+        q = masked(q, valid)
+        teacher, near = teacher_near_best(q, logits, valid, delta)
+        chosen = near[:, None] & (jnp.arange(q.shape[-1]) == teacher[:, None])
+        return jnp.where(chosen, q.max(-1, keepdims=True) + 1.0, q)
+
+    return jax.jit(values)
+
+
+def teacher_near_best(q, logits, valid, delta: float):
+    """([B] the prior's choice, [B] whether its masked Q-value ``q`` is within ``delta`` of the best)."""
+    teacher = jnp.argmax(masked(logits, valid), -1)
+    return teacher, jnp.take_along_axis(q, teacher[:, None], -1)[:, 0] >= q.max(-1) - delta
+
+
+def prior_term(net: PriorQNet, delta: float | None = None):
     """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q) -> (loss, metrics)``;
-    metrics: the prior's loss and accuracy on the labelled states, and ``prior_agreement``."""
+    metrics: the prior's loss and accuracy on the labelled states, ``prior_agreement``, and with
+    ``delta`` (tiebreak) ``prior_near``: the share of the batch's states where the prior's choice
+    is within ``delta`` of the best Q-value, i.e. where the teacher still decides."""
 
     def term(params, batch, label, has_label, q):
         logits = net.apply(params, batch.grid, batch.tokens, batch.mask, method=PriorQNet.prior_logits)
@@ -98,6 +136,9 @@ def prior_term(net: PriorQNet):
         # How much the teacher still decides: the share of the batch's states whose acting choice
         # (the sum's greedy one) is the prior's own.
         same = jnp.argmax(masked(q, batch.valid), -1) == jnp.argmax(masked(logits, batch.valid), -1)
-        return loss, {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}
+        metrics = {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}
+        if delta is not None:
+            metrics["prior_near"] = teacher_near_best(masked(q, batch.valid), logits, batch.valid, delta)[1].mean()
+        return loss, metrics
 
     return term

@@ -26,7 +26,7 @@ from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_
 from jaxhrl.planner.heads import HeadSelector
 from jaxhrl.planner.learner import Learner, grid_shape, planner_net
 from jaxhrl.planner.options import OptionRunner
-from jaxhrl.planner.replay import NStep, ReplayBuffer
+from jaxhrl.planner.replay import NStep, ReplayBuffer, ReturnsToGo
 from jaxhrl.planner.teaching import Teaching, bonus_scale, margin_scale, teacher_heard
 from jaxhrl.planner.timing import Stopwatch
 from jaxhrl.runs import config as run_config
@@ -53,6 +53,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
     saved, host, _ = run.start(learner.to_save(), fresh, load_replay)
     learner.restore(saved)
     nstep = NStep(cfg.dqn.n_step)
+    returns_to_go = ReturnsToGo(replay)
     rng = np.random.default_rng(cfg.seed)
     if host["rng"]:
         rng.bit_generator.state = host["rng"]
@@ -113,8 +114,11 @@ def train(cfg: PlannerTrainConfig) -> dict:
                     if selector is not None:
                         selector.episode_ended(end.env, end.success)
                 with clock.part("replay"):
+                    returns_to_go.option_ended(end)
                     for transition, key in nstep.add(end, teaching.keys[end.env]):
-                        replay.add(transition, key)
+                        returns_to_go.stored(end.env, replay.add(transition, key))
+                    if end.terminated or end.truncated:
+                        returns_to_go.episode_ended(end.env)
                 if replay.size < cfg.dqn.warmup:
                     continue
                 credit += cfg.dqn.updates_per_option
@@ -245,4 +249,6 @@ def load_planner(run_dir):
         checkpointer.close()
     if cfg.advice == "prior-select" and head == 0:
         return cfg, params, prior.make_imitation_values(net)
+    if cfg.advice == "tiebreak":
+        return cfg, params, prior.make_tiebreak_values(net, cfg.filter_delta)
     return cfg, params, dqn.make_q_values(net)

@@ -85,3 +85,25 @@ def test_a_checkpoint_round_trip_keeps_the_prior(advice):
     other = Learner(cfg)
     other.restore(saved)
     jax.tree.map(np.testing.assert_array_equal, other.state.params, learner.state.params)
+
+
+def test_tiebreak_takes_the_priors_choice_within_delta_of_the_best_q_value_else_the_best():
+    net = prior.PriorQNet(TINY, 0.0)  # tiebreak: the prior beside the Q-values, not in them
+    state = prior.flat_start(dqn.init_dqn_state(net, dqn.DQNConfig(margin_weight=0.0), (6, 6, 6), jax.random.key(2)))
+    batch = _batch(np.random.default_rng(3))
+    inputs = (batch.grid, batch.tokens, batch.mask)
+    teacher = np.asarray(net.apply(state.params, *inputs, method=prior.PriorQNet.prior_logits)).argmax(-1)
+    choose = prior.make_tiebreak_values(net, 0.05)
+    np.testing.assert_array_equal(np.asarray(net.apply(state.params, *inputs)), 0.0)  # flat start, no prior added
+    np.testing.assert_array_equal(np.asarray(choose(state.params, *inputs, batch.valid)).argmax(-1), teacher)
+
+    def with_q(best_value, best=7):  # Q = best_value on choice `best`, 0 elsewhere
+        params = jax.device_get(state.params)
+        last = max(k for k in params["params"]["q"] if k.startswith("Dense_"))
+        bias = np.zeros(48, np.float32)
+        bias[best] = best_value
+        params["params"]["q"][last]["bias"] = bias
+        return np.asarray(choose(params, *inputs, batch.valid)).argmax(-1)
+
+    np.testing.assert_array_equal(with_q(0.03), teacher)  # the teacher's choice is 0.03 below: taken
+    np.testing.assert_array_equal(with_q(1.0), 7)  # 1.0 below: the best is taken
