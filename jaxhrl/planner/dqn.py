@@ -11,15 +11,6 @@ With ``margin_weight`` > 0 the labels also enter the loss directly, as in DQfD (
 Q(s, label)`` over the valid choices asks the labelled choice to beat every other by ``m``. The
 bonus only reaches a choice the planner happened to take; the margin loss also tells it which
 choice it should have taken.
-
-With ``return_bound_weight`` > 0 the observed returns bound the Q-values from below, as in
-self-imitation learning (Oh et al., 2018) and optimality tightening (He et al., 2017): once a
-transition's episode has ended, ``G``, the discounted return that followed it, is a realised
-outcome of the taken choice; the rewards are non-negative, so what the choice is worth is at
-least ``G`` (up to the luck of that one episode), and the loss ``max(0, G - Q(s, a))^2`` lifts
-a Q-value that has fallen below it. A choice never lifts above what it was seen to earn, so the
-term cannot make a choice that earns nothing look good; it keeps what a good episode found from
-being washed out by bootstrapped targets that have not caught up yet.
 """
 
 from __future__ import annotations
@@ -68,9 +59,6 @@ class DQNConfig:
     through the bonus, the paper's method)."""
     margin: float = 0.1
     """m: how far the labelled choice's Q-value must exceed every other valid choice's."""
-    return_bound_weight: float = 0.0
-    """Weight of the lower-bound loss max(0, G - Q(s, a))^2, G the discounted return observed
-    after the transition once its episode has ended (0: off)."""
 
 
 class DQNState(TrainState):
@@ -87,8 +75,6 @@ class Batch(NamedTuple):
     discount: jax.Array  # [B] float32: gamma^k, 0 where terminated
     next_grid: jax.Array  # [B, W, H, 6]
     next_valid: jax.Array  # [B, 48]
-    ret: jax.Array = None  # [B] float32: discounted return from the state on, once known
-    has_ret: jax.Array = None  # [B] bool: the transition's episode has ended
 
 
 def match_matrix() -> np.ndarray:
@@ -165,11 +151,6 @@ def dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
                 margin = margin_loss(q, batch.valid, label, has_label, cfg.margin)
                 loss = loss + cfg.margin_weight * margin_scale * margin
                 metrics.update(loss=loss, margin_loss=margin)
-            if cfg.return_bound_weight > 0:
-                shortfall = batch.has_ret * jnp.maximum(batch.ret - q_taken, 0.0)
-                bound = jnp.square(shortfall).mean()
-                loss = loss + cfg.return_bound_weight * bound
-                metrics.update(loss=loss, bound_loss=bound, bound_active=(shortfall > 0).mean())
             if extra_loss is not None:
                 extra, extra_metrics = extra_loss(params, batch, label, has_label, jax.lax.stop_gradient(q))
                 loss = loss + extra

@@ -1,5 +1,4 @@
-"""Host-side replay of option transitions: a numpy ring buffer, an n-step accumulator, and the
-returns observed after each transition, written back when its episode ends."""
+"""Host-side replay of option transitions: a numpy ring buffer and an n-step accumulator."""
 
 from __future__ import annotations
 
@@ -65,26 +64,17 @@ class ReplayBuffer:
             "reward": np.zeros(capacity, np.float32),
             "discount": np.zeros(capacity, np.float32),
             "key": np.zeros(capacity, np.int64),  # teacher state key of `grid` (0: none)
-            "ret": np.zeros(capacity, np.float32),  # discounted return from `grid` on (`ReturnsToGo`)
-            "has_ret": np.zeros(capacity, bool),  # False until the transition's episode ends
         }
-        self.writes = 0  # transitions added since this object was made (tells an overwritten slot)
-        # Older replay files lack these; loading one leaves them unknown (has_ret False).
-        self.optional = {"ret", "has_ret"}
 
-    def add(self, end: OptionEnd, key: int = 0) -> int:
-        """Store a transition; returns its slot."""
+    def add(self, end: OptionEnd, key: int = 0) -> None:
         d, i = self.data, self.cursor
         d["grid"][i], d["tokens"][i], d["mask"][i], d["valid"][i] = end.obs
         d["next_grid"][i], d["next_valid"][i] = end.next_obs.grid, end.next_obs.valid
         d["action"][i], d["reward"][i] = end.choice, end.reward
         d["discount"][i] = 0.0 if end.terminated else end.discount
         d["key"][i] = key
-        d["ret"][i], d["has_ret"][i] = 0.0, False
         self.cursor = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
-        self.writes += 1
-        return i
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> tuple[Batch, np.ndarray]:
         """A uniform batch (mission tokens trimmed to a bucketed length) and its teacher keys."""
@@ -93,7 +83,7 @@ class ReplayBuffer:
         length = vocab.bucket_length(int(d["mask"][idx].sum(-1).max(initial=1)))
         batch = Batch(d["grid"][idx], d["tokens"][idx, :length], d["mask"][idx, :length], d["valid"][idx],
                       d["action"][idx], d["reward"][idx], d["discount"][idx], d["next_grid"][idx],
-                      d["next_valid"][idx], d["ret"][idx], d["has_ret"][idx])
+                      d["next_valid"][idx])
         return batch, d["key"][idx]
 
     def save(self, path) -> None:
@@ -107,12 +97,11 @@ class ReplayBuffer:
         for another grid or capacity."""
         try:
             with np.load(path) as f:
-                arrays = {k: f[k] for k in self.data if k in f or k not in self.optional}
+                arrays = {k: f[k] for k in self.data}
                 cursor = int(f["cursor"])
         except Exception as err:  # noqa: BLE001 - any damage (zip, zlib, npy header, missing key)
             raise ValueError(f"{path} is not a replay file ({type(err).__name__})") from None
         n = len(arrays["action"])
-        arrays.update({k: np.zeros((n, *v.shape[1:]), v.dtype) for k, v in self.data.items() if k not in arrays})
         shapes_ok = all(a.shape == (n, *v.shape[1:]) and a.dtype == v.dtype for a, v in
                         ((arrays[k], v) for k, v in self.data.items()))
         if not shapes_ok or n > self.capacity or not 0 <= cursor < self.capacity or (n < self.capacity and cursor != n):
@@ -120,34 +109,3 @@ class ReplayBuffer:
         for k, v in self.data.items():
             v[:n] = arrays[k]
         self.size, self.cursor = n, cursor
-
-
-class ReturnsToGo:
-    """Per env, the replay slots of its current episode's transitions; when the episode ends,
-    each one's ``ret`` becomes the discounted return that followed its first option,
-    ``G_j = r_j + d_j G_(j+1)`` over the episode's options (0 after the last: its rewards are
-    non-negative, so a truncated episode's partial return still bounds what followed from
-    below), whatever ``n_step`` combined. Episodes cut by a resume leave theirs unknown."""
-
-    def __init__(self, replay: ReplayBuffer):
-        self.replay = replay
-        self.options: dict[int, list[tuple[float, float]]] = {}  # env -> (reward, discount) per option
-        self.slots: dict[int, list[tuple[int, int]]] = {}  # env -> (slot, writes after it) per transition
-
-    def option_ended(self, end: OptionEnd) -> None:
-        self.options.setdefault(end.env, []).append((end.reward, end.discount))
-
-    def stored(self, env: int, slot: int) -> None:
-        """The env's next transition (in the order of its first options) went to ``slot``."""
-        self.slots.setdefault(env, []).append((slot, self.replay.writes))
-
-    def episode_ended(self, env: int) -> None:
-        options, slots = self.options.pop(env, []), self.slots.pop(env, [])
-        returns, g = np.zeros(len(options), np.float32), 0.0
-        for j in range(len(options) - 1, -1, -1):
-            reward, discount = options[j]
-            g = returns[j] = reward + discount * g
-        d = self.replay.data
-        for (slot, writes), g in zip(slots, returns):
-            if self.replay.writes - writes < self.replay.capacity:  # not overwritten since
-                d["ret"][slot], d["has_ret"][slot] = g, True

@@ -26,7 +26,7 @@ from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_
 from jaxhrl.planner.heads import HeadSelector
 from jaxhrl.planner.learner import Learner, grid_shape, planner_net
 from jaxhrl.planner.options import OptionRunner
-from jaxhrl.planner.replay import NStep, ReplayBuffer, ReturnsToGo
+from jaxhrl.planner.replay import NStep, ReplayBuffer
 from jaxhrl.planner.teaching import Teaching, bonus_scale, margin_scale, teacher_heard
 from jaxhrl.planner.timing import Stopwatch
 from jaxhrl.runs import config as run_config
@@ -53,7 +53,6 @@ def train(cfg: PlannerTrainConfig) -> dict:
     saved, host, _ = run.start(learner.to_save(), fresh, load_replay)
     learner.restore(saved)
     nstep = NStep(cfg.dqn.n_step)
-    returns_to_go = ReturnsToGo(replay)
     rng = np.random.default_rng(cfg.seed)
     if host["rng"]:
         rng.bit_generator.state = host["rng"]
@@ -114,11 +113,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
                     if selector is not None:
                         selector.episode_ended(end.env, end.success)
                 with clock.part("replay"):
-                    returns_to_go.option_ended(end)
                     for transition, key in nstep.add(end, teaching.keys[end.env]):
-                        returns_to_go.stored(end.env, replay.add(transition, key))
-                    if end.terminated or end.truncated:
-                        returns_to_go.episode_ended(end.env)
+                        replay.add(transition, key)
                 if replay.size < cfg.dqn.warmup:
                     continue
                 credit += cfg.dqn.updates_per_option
@@ -232,7 +228,7 @@ def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) ->
 def load_planner(run_dir):
     """(config, params, Q function) of a planner run's latest checkpoint (no optimiser is built):
     with a head selector (--advice select, prior-select) the head its saved windows rate best,
-    as the run's own evaluations used."""
+    as the run's own evaluations used; with tiebreak its choice rule (`prior.make_tiebreak_values`)."""
     cfg = run_config.load(PlannerTrainConfig, run_dir)
     net = planner_net(cfg)
     checkpointer = Checkpointer(pathlib.Path(run_dir) / "checkpoints")

@@ -75,7 +75,6 @@ RANGES: dict[str, Range] = {
     "t_down": FRACTION,
     "bonus": NON_NEGATIVE,
     "margin_weight": NON_NEGATIVE,  # 0: the teacher acts through the bonus only (the paper)
-    "return_bound_weight": NON_NEGATIVE,  # 0: off
     "bonus_anneal_frames": NON_NEGATIVE,  # 0: no annealing
     "target_tau": Range(0, 1),
     "eps_start": FRACTION,

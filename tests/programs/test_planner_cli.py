@@ -61,19 +61,16 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("advice,logged,extra", [
-    ("prior", "loss/prior_accuracy", ()), ("prior-select", "select/eval_head", ()), ("select", "select/eval_head", ()),
-    ("tiebreak", "loss/prior_near", ("--dqn.return-bound-weight", "1", "--dqn.n-step", "2"))])
-def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged, extra):
+@pytest.mark.parametrize("advice,logged", [("prior", "loss/prior_accuracy"), ("prior-select", "select/eval_head"),
+                                           ("select", "select/eval_head"), ("tiebreak", "loss/prior_near")])
+def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
     run_dir = tmp_path / "run"
     out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
-              "--run-dir", str(run_dir), *extra)
+              "--run-dir", str(run_dir))
     assert out.returncode == 0, out.stderr
     line = lines_of(run_dir)[-1]
     taught_directly = advice in ("direct", "q-filter", "select")
     assert line[logged] is not None and line["planner/bonus_scale"] == (0.1 if taught_directly else 0.0)
-    if extra:
-        assert line["loss/bound_loss"] >= 0 and 0 <= line["loss/bound_active"] <= 1
     out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "2")
     assert out.returncode == 0, out.stderr
     assert last_line(out.stdout)["episodes"] == 2
