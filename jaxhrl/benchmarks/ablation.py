@@ -8,7 +8,7 @@ Teacher quality sweep: a teacher ``bot@P`` is the bot oracle right with probabil
 a random goal naming an object on the grid; train/planner.py --bot-accuracy P):
   python benchmarks/ablation.py --teachers none bot@1.0 bot@0.8 bot@0.6 bot@0.4 --frames 200000
 How the labels reach the DQN (train/planner.py --advice): an arm ``TEACHER+ADVICE``, e.g.
-  python benchmarks/ablation.py --teachers none mission mission+prior mission+prior-select --frames 500000
+  python benchmarks/ablation.py --teachers none mission mission+prior mission+tiebreak --frames 500000
 Each (teacher, seed) is a train/planner.py run folder under --run-root; a finished run is not run
 again and a killed one resumes, so the command can simply be repeated. The last line is one JSON
 object of all figures.
