@@ -135,10 +135,12 @@ def prior_term(net: PriorQNet, delta: float | None = None):
         loss, accuracy = prior_loss(logits, batch.valid, label, has_label)
         # How much the teacher still decides: the share of the batch's states whose acting choice
         # (the sum's greedy one) is the prior's own.
-        same = jnp.argmax(masked(q, batch.valid), -1) == jnp.argmax(masked(logits, batch.valid), -1)
+        q = masked(q, batch.valid)
+        teacher, near = teacher_near_best(q, logits, batch.valid, 0.0 if delta is None else delta)
+        same = jnp.argmax(q, -1) == teacher
         metrics = {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}
         if delta is not None:
-            metrics["prior_near"] = teacher_near_best(masked(q, batch.valid), logits, batch.valid, delta)[1].mean()
+            metrics["prior_near"] = near.mean()
         return loss, metrics
 
     return term
