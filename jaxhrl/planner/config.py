@@ -21,7 +21,7 @@ class PlannerTrainConfig:
     # What a run saved before these options existed ran with (their defaults changed when they
     # came): a config.json without them is read with these values, so old runs load and resume.
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
-                                  "skill_temperature": 1.0}
+                                  "skill_temperature": 1.0, "advice": "direct"}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
@@ -75,9 +75,10 @@ class PlannerTrainConfig:
     learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
-    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak"] = "direct"
-    """How the labels reach the DQN. direct: the bonus and the margin loss on every labelled
-    transition. q-filter: only where a critic trained on the environment's reward alone rates the
+    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak"] = "tiebreak"
+    """How the labels reach the DQN (with --teacher none: nowhere, pure DQN whatever this says).
+    direct (the paper's): the bonus and the margin loss on every labelled transition, which lock
+    the DQN on a teacher that is wrong the same way in every state. q-filter: only where a critic trained on the environment's reward alone rates the
     label within --filter-delta of its best choice (`planner/qfilter.py`): a label that the
     returns show to be wrong stops being heard. select: the taught DQN (direct) and that critic
     both learn, and each episode is played by the one whose recent episodes succeed more often,
@@ -91,7 +92,8 @@ class PlannerTrainConfig:
     Q-values learn by TD on the environment's reward alone without it (pure DQN's), and the
     planner, in training and evaluation, takes the prior's choice wherever its Q-value is within
     --filter-delta of the best, else the best: the teacher breaks the near ties, the returns veto
-    it where they show it wrong."""
+    it where they show it wrong (the default: as good as pure DQN with a wrong teacher, ahead of
+    it with a right one)."""
     prior_weight: float = 0.5
     """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
     (returns are at most 1)."""
@@ -119,6 +121,12 @@ class PlannerTrainConfig:
     dqn: dqn.DQNConfig = dqn.DQNConfig()
     net: PlannerNetConfig = PlannerNetConfig()
     llm: LLMConfig = LLMConfig()
+
+    def __post_init__(self):
+        # With no teacher the default advice has nothing to hear: pure DQN, whose Q-values alone
+        # act (the tiebreak's untrained prior would otherwise break their near ties).
+        if self.teacher == "none" and self.advice == "tiebreak":
+            object.__setattr__(self, "advice", "direct")
 
 
 @dataclasses.dataclass(frozen=True)

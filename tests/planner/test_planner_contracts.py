@@ -76,9 +76,21 @@ def test_a_run_saved_before_the_new_options_loads_as_it_ran(tmp_path):
     assert run_config.load(PlannerTrainConfig, tmp_path).net.head == "grounded"  # today's defaults
     data = json.loads((tmp_path / "config.json").read_text())
     del data["mask_achieved"], data["net"]["head"], data["dqn"]["margin_weight"]  # as saved before they existed
-    del data["skill_temperature"]
+    del data["skill_temperature"], data["advice"]
     (tmp_path / "config.json").write_text(json.dumps(data))
     old = run_config.load(PlannerTrainConfig, tmp_path)
     assert (old.mask_achieved, old.net.head, old.dqn.margin_weight) == (False, "flat", 0.0)
     assert old.skill_temperature == 1.0  # the skills acted as trained, whatever their set says now
+    assert old.advice == "direct"  # taught by the bonus and the margin loss, as runs were then
     assert old.dqn.lr == PlannerTrainConfig().dqn.lr  # every other key as saved
+
+
+def test_a_teacher_is_heard_by_tiebreak_by_default_and_no_teacher_means_pure_dqn():
+    import dataclasses
+
+    from jaxhrl.planner.config import PlannerTrainConfig
+
+    assert PlannerTrainConfig().advice == "tiebreak"
+    assert PlannerTrainConfig(teacher="none").advice == "direct"  # no prior: the Q-values alone act
+    assert dataclasses.replace(PlannerTrainConfig(), teacher="none").advice == "direct"
+    assert PlannerTrainConfig(teacher="none", advice="q-filter").advice == "q-filter"  # refused by the program

@@ -1,14 +1,17 @@
 """The paper's Figure 4: every method on the three test levels, several seeds, one frame budget.
 
 Methods: flat PPO and flat A2C (train/flat.py, full observation); the DQN planner (train/planner.py)
-taught by nobody (dqn), by the LLM (llm-dqn), by the BabyAI-bot oracle (bot-dqn, --teacher bot)
-and by the teacher dial (dial-dqn, --teacher bot --bot-accuracy 0.6: the oracle's label with
-probability 0.6, otherwise a random legal choice); and two planners that need no training and are
+taught by nobody (dqn), by the LLM (llm-dqn), by the mission's own goal in every state
+(mission-dqn, --teacher mission: the embedded LLM's error at no LLM cost), by the BabyAI-bot
+oracle (bot-dqn, --teacher bot) and by the teacher dial (dial-dqn, --teacher bot --bot-accuracy
+0.6: the oracle's label with probability 0.6, otherwise a random legal choice), each taught the
+planner's default way (--advice tiebreak; the paper's bonus and margin loss with
+--planner-args="--advice direct"); and two planners that need no training and are
 only evaluated: the pure LLM planner (--planner llm) and the bot oracle (--planner bot). Every
 method runs on every level through the same command line; nothing is specific to a level.
 
 Examples:
-  python benchmarks/figure4.py                        # the full grid: 8 methods x 3 levels x 3 seeds, 1e6 frames
+  python benchmarks/figure4.py                        # the full grid: 9 methods x 3 levels x 3 seeds, 1e6 frames
   python benchmarks/figure4.py --quick                # CI smoke test: 1 seed, 256 frames, tiny networks
   python benchmarks/figure4.py --ray 10.0.0.5:6379    # each (method, level, seed) as a task on a Ray cluster
   python benchmarks/figure4.py --summary-only         # run nothing: summarise what is finished so far

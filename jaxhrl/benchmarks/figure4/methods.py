@@ -19,6 +19,7 @@ METHODS = {
     "flat-a2c": ("jaxhrl.programs.flat", ("--algo", "a2c"), True),
     "dqn": ("jaxhrl.programs.planner", ("--teacher", "none"), True),
     "llm-dqn": ("jaxhrl.programs.planner", ("--teacher", "llm"), True),
+    "mission-dqn": ("jaxhrl.programs.planner", ("--teacher", "mission"), True),
     "bot-dqn": ("jaxhrl.programs.planner", ("--teacher", "bot"), True),
     "dial-dqn": ("jaxhrl.programs.planner", ("--teacher", "bot", "--bot-accuracy", "0.6"), True),
     "llm": ("jaxhrl.programs.planner", ("--planner", "llm"), False),
@@ -47,7 +48,7 @@ class Figure4Config:
     levels: tuple[str, ...] = LEVELS
     """Gymnasium ids of the levels."""
     methods: tuple[str, ...] = tuple(METHODS)
-    """Methods to run, among flat-ppo, flat-a2c, dqn, llm-dqn, bot-dqn, dial-dqn, llm, bot."""
+    """Methods to run, among flat-ppo, flat-a2c, dqn, llm-dqn, mission-dqn, bot-dqn, dial-dqn, llm, bot."""
     summary_methods: tuple[str, ...] = tuple(METHODS)
     """Methods every summary covers besides --methods (their finished runs, the rest listed as not
     finished yet), so that a command running part of the grid never writes its record over the
@@ -88,8 +89,8 @@ class Figure4Config:
     """Further train/flat.py flags for every flat run, one shell-quoted string, e.g.
     --flat-args="--a2c.num-steps 40 --a2c.recurrence 20" (the = keeps a leading -- a value)."""
     planner_args: str = ""
-    """Further train/planner.py flags for every trained planner run (dqn, llm-dqn, bot-dqn,
-    dial-dqn), as --flat-args."""
+    """Further train/planner.py flags for every trained planner run (dqn, llm-dqn, mission-dqn,
+    bot-dqn, dial-dqn), as --flat-args; the paper's way of teaching is --planner-args="--advice direct"."""
     fixed_planner_args: str = ""
     """Further train/planner.py flags for the fixed planners (llm, bot), e.g. --llm.* flags."""
 
