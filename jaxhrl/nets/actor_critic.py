@@ -123,10 +123,12 @@ class ActorCritic(nn.Module):
     gradient needs (`route_planner.settle`)."""
 
     @nn.compact
-    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset, goal=None, tables=None):
+    def __call__(self, carry, image, goal_tokens, goal_mask, goal_index, reset, goal=None, tables=None,
+                 plan_dist=None):
         """``goal`` [T, B, G]: the goals' encodings, already computed (`encode_goals`), instead
         of running the goal encoder over the table (the same numbers: it is what runs here).
-        ``tables``: the grid encoder's `cell_tables` for the goal table (acting, arch grid)."""
+        ``tables``: the grid encoder's `cell_tables` for the goal table (acting, arch grid);
+        ``plan_dist`` [T * B, W, H, C]: its route planner's settled distances (acting, arch grid)."""
         t, b = image.shape[:2]
         if goal is None:
             goal = GoalEncoder(self.cfg)(goal_tokens, goal_mask)[goal_index]  # [T, B, G]
@@ -136,7 +138,7 @@ class ActorCritic(nn.Module):
             features = BowFilmEncoder(self.cfg)(frames, goal.reshape(t * b, -1))
         elif self.cfg.arch == "grid":
             features, plan = GridEncoder(self.cfg, self.acting)(frames, goal.reshape(t * b, -1),
-                                                                goal_index.reshape(-1), tables)
+                                                                goal_index.reshape(-1), tables, plan_dist)
         else:
             features = ImageEncoder(self.cfg)(frames, goal.reshape(t * b, -1) if self.cfg.film else None)
         features = features.reshape(t, b, -1)  # conv over all frames at once, outside the scan

@@ -37,9 +37,11 @@ class GridEncoder(nn.Module):
     acting: bool = False  # forward only (`route_planner.settle`)
 
     @nn.compact
-    def __call__(self, image, goal, goal_index=None, tables=None):
+    def __call__(self, image, goal, goal_index=None, tables=None, plan_dist=None):
         """``tables`` (acting only, with each frame's ``goal_index`` [B]): `cell_tables` of these
-        parameters, which replace the per-cell layers by a lookup."""
+        parameters, which replace the per-cell layers by a lookup; ``plan_dist`` (acting only):
+        the route planner's settled distances [B, W, H, C] of these frames, made beforehand
+        (`route_costs`, then `route_planner.settle`)."""
         image = image.astype(jnp.int32)
         x, y, direction = agent_cell(image)
         window = egocentric_window(image, x, y, direction, self.cfg.window)
@@ -69,10 +71,19 @@ class GridEncoder(nn.Module):
         offsets = jnp.asarray(window_offsets(self.cfg.plan_radius))[direction]
         planner = RoutePlanner(self.cfg.plan_channels, self.cfg.plan_steps, self.cfg.plan_grad_steps, self.acting)
         costs = None
-        if tables is not None:  # looked up straight into the relaxation's [W, H, B, C] layout
-            ids = jnp.transpose(cell_ids(image, self.cfg.state_ids), (1, 2, 0))
-            costs = tables[1][rows[None, None], ids], tables[2][rows[None, None], ids]
-        return features, planner(cells, jnp.stack([x, y], -1), offsets, costs)
+        if tables is not None and plan_dist is None:
+            costs = route_costs(tables[1], tables[2], image, rows, self.cfg.state_ids)
+        return features, planner(cells, jnp.stack([x, y], -1), offsets, costs, plan_dist)
+
+
+def route_costs(end, enter, image, goal_index, state_ids: int):
+    """The route planner's (ending, entering) costs of grids ``image`` [B, W, H, 3] for goals
+    ``goal_index`` [B], looked up in `cell_tables`' ``end`` and ``enter`` [U, N, C] (or, with a
+    leading skill axis [K, U, N, C], ``goal_index`` a pair ([B] skill, [B] goal)), straight into
+    the relaxation's [W, H, B, C] layout."""
+    ids = jnp.transpose(cell_ids(image.astype(jnp.int32), state_ids), (1, 2, 0))
+    index = tuple(i[None, None] for i in (goal_index if isinstance(goal_index, tuple) else (goal_index,)))
+    return end[(*index, ids)], enter[(*index, ids)]
 
 
 def _embed_cells(bow, cell, ids, scale, shift, state_ids: int):

@@ -127,10 +127,12 @@ class RoutePlanner(nn.Module):
     acting: bool = False  # no gradient needed: stop the relaxation once the map has settled
 
     @nn.compact
-    def __call__(self, cells, agent_xy, offsets, costs=None):
+    def __call__(self, cells, agent_xy, offsets, costs=None, dist=None):
         """``costs``: (ending, entering) costs already made, laid out [W, H, B, C] (acting, from
-        `grid_encoder.cell_tables`); None: computed here from ``cells``."""
-        if costs is None:
+        `grid_encoder.cell_tables`); None: computed here from ``cells``. ``dist`` [B, W, H, C]:
+        the distances themselves, already settled from those costs (acting: `settle` over
+        the envs of every skill at once, `skills.frozen`)."""
+        if dist is None and costs is None:
             # softplus keeps both costs positive; the +0.1 keeps every step of a route costing
             # something, so a distance map cannot go flat. At the start, ending costs about 3 and
             # varies by about 0.4 from cell to cell, and a step costs about 0.12: were the ending
@@ -142,7 +144,7 @@ class RoutePlanner(nn.Module):
             enter = jax.nn.softplus(nn.Dense(self.channels, bias_init=nn.initializers.constant(-4.0),
                                              name="enter")(cells)) + 0.1
             dist = relax(end, enter, self.steps, self.grad_steps)
-        else:
+        elif dist is None:
             dist = settle(*costs, self.steps)
         window = egocentric_readout(dist, agent_xy, offsets, self.acting)
         # tanh: what matters is which neighbour is nearer, not by how much a wall is.

@@ -3,7 +3,10 @@
 Each host step groups the envs by the skill of their choice and runs each skill present on its
 own envs only, one jitted call per skill (its batch padded to a power of two, so each network
 compiles for a handful of batch sizes); one more jitted call samples every env's action from the
-gathered logits. Running all four skills on the whole batch and keeping each env's own output
+gathered logits. The whole-grid skills' route maps are relaxed before, in one call for the envs
+of every skill together: the relaxation is elementwise, so each env's map is the same wherever
+it is relaxed, and one loop over all envs costs less than one per skill (its steps, not its
+width, are most of its cost). Running all four skills on the whole batch and keeping each env's own output
 costs four times the FLOPs of the skills' forward passes, which are most of a planner run's time
 (the whole-grid skills relax a route map 64 times per frame). The parameters are plain arrays
 passed in, never given to an optimiser: skills stay frozen.
@@ -21,7 +24,8 @@ import numpy as np
 
 from jaxhrl.env import grammar, vocab
 from jaxhrl.nets.actor_critic import ActorCritic, NetworkConfig, ResetLSTM, encode_goals
-from jaxhrl.nets.grid_encoder import cell_tables
+from jaxhrl.nets.grid_encoder import cell_tables, route_costs
+from jaxhrl.nets.route_planner import settle
 
 DEFAULT_SKILLS_DIR = pathlib.Path(__file__).resolve().parents[2] / "skills" / "grid"
 GOAL_LEN = 8  # every grammar goal has at most 5 words
@@ -60,7 +64,8 @@ def make_skill_act(networks, acting: bool = True):
     pass with less work: each skill's 48 goal encodings, and for the whole-grid network the
     per-cell layers' outputs for every goal and cell content (`grid_encoder.cell_tables`), are
     computed once per parameter tree instead of on every call, the route planner stops relaxing
-    once its map has settled (`settle`), and
+    once its map has settled (`settle`), the maps of all envs relax in one call whatever their
+    skills (when the four share one route planner's shape), and
     every group's forward pass is dispatched before any result is read, so XLA can run them side
     by side. False: the training-time forward pass itself (the reference the tests compare with)."""
     goal_tokens, goal_mask = (jnp.asarray(a) for a in _goal_table())
@@ -70,11 +75,11 @@ def make_skill_act(networks, acting: bool = True):
         memory = network.cfg.memory > 0
         grid = network.cfg.arch == "grid"
 
-        def run(params, goals, carry, image, choice, reset):
+        def run(params, goals, carry, image, choice, reset, plan_dist):
             encodings, tables = (None, None) if goals is None else goals
             carry, logits, _ = network.apply(params, carry if memory else (), image[None], goal_tokens, goal_mask,
                                              choice[None].astype(jnp.int32), reset[None],
-                                             None if encodings is None else encodings[choice][None], tables)
+                                             None if encodings is None else encodings[choice][None], tables, plan_dist)
             return (carry if memory else ()), logits[0]
 
         def encode(params):
@@ -88,15 +93,26 @@ def make_skill_act(networks, acting: bool = True):
         compiled.setdefault(network.cfg, forward(network))
     runs = [compiled[network.cfg][0] for network in networks]
     encoders = [compiled[network.cfg][1] for network in networks]
-    goal_cache: dict[int, tuple] = {}  # id(params) -> (params, (goal encodings, cell tables) per skill)
+    goal_cache: dict[int, tuple] = {}  # id(params) -> (params, (goal encodings, cell tables) per skill, route costs)
+    plan = {(n.cfg.arch, n.cfg.plan_steps, n.cfg.plan_channels, n.cfg.state_ids) for n in networks}
+    shared_plan = acting and len(plan) == 1 and networks[0].cfg.arch == "grid" and networks[0].cfg.plan_steps > 0
 
     def goals_of(params):
+        """(per skill its (goal encodings, cell tables), the route cost tables stacked over the skills)."""
         if not acting:
-            return (None,) * len(params)
+            return (None,) * len(params), None
         cached = goal_cache.get(id(params))
         if cached is None or cached[0] is not params:
-            cached = goal_cache[id(params)] = (params, tuple(encode(p) for encode, p in zip(encoders, params)))
-        return cached[1]
+            goals = tuple(encode(p) for encode, p in zip(encoders, params))
+            costs = tuple(jnp.stack([g[1][k] for g in goals]) for k in (1, 2)) if shared_plan else None
+            cached = goal_cache[id(params)] = (params, goals, costs)
+        return cached[1], cached[2]
+
+    @jax.jit
+    def settle_all(end, enter, image, skill, choice):
+        """Every env's route map, from its own skill's cost tables ([K, 48, N, C]), relaxed at once."""
+        cfg = networks[0].cfg
+        return settle(*route_costs(end, enter, image, (skill, choice), cfg.state_ids), cfg.plan_steps)
 
     @jax.jit
     def sample(logits, key, greedy):
@@ -109,7 +125,9 @@ def make_skill_act(networks, acting: bool = True):
     def act(params, carry, image, choice, reset, key, greedy):
         choice, reset, image = np.asarray(choice), np.asarray(reset), np.asarray(image)
         skill = SKILL_OF_CHOICE[choice]
-        goals = goals_of(params)
+        goals, costs = goals_of(params)
+        # Host copies: each group reads its rows (padded as below) of the maps.
+        dist = None if costs is None else np.asarray(settle_all(*costs, image, skill, choice))
         if memory:
             carry = jax.tree.map(np.array, carry)  # host copies, written row by row below
         launched = []
@@ -119,7 +137,7 @@ def make_skill_act(networks, acting: bool = True):
             padded = np.concatenate([rows, np.full(padded_size(len(rows)) - len(rows), rows[0])])
             group_carry = jax.tree.map(lambda c: c[padded], carry) if memory else ()
             launched.append((rows, runs[s](params[s], goals[s], group_carry, image[padded], choice[padded],
-                                           reset[padded])))
+                                           reset[padded], None if dist is None else dist[padded])))
         logits = np.zeros((len(choice), 7), np.float32)
         for rows, (new_carry, group_logits) in launched:
             logits[rows] = np.asarray(group_logits)[: len(rows)]
