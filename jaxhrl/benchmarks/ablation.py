@@ -7,8 +7,9 @@ Example: python benchmarks/ablation.py --frames 1000000 --seeds 1 2 3 --jobs 2
 Teacher quality sweep: a teacher ``bot@P`` is the bot oracle right with probability P (otherwise
 a random goal naming an object on the grid; train/planner.py --bot-accuracy P):
   python benchmarks/ablation.py --teachers none bot@1.0 bot@0.8 bot@0.6 bot@0.4 --frames 200000
-How the labels reach the DQN (train/planner.py --advice): an arm ``TEACHER+ADVICE``, e.g.
-  python benchmarks/ablation.py --teachers none mission mission+prior mission+tiebreak --frames 500000
+How the labels reach the DQN (train/planner.py --advice, tiebreak when not given): an arm
+``TEACHER+ADVICE``, e.g. the paper's bonus and margin loss against the default:
+  python benchmarks/ablation.py --teachers none mission+direct mission+prior mission --frames 500000
 Each (teacher, seed) is a train/planner.py run folder under --run-root; a finished run is not run
 again and a killed one resumes, so the command can simply be repeated. The last line is one JSON
 object of all figures.
@@ -37,7 +38,7 @@ class AblationConfig:
     teachers: tuple[str, ...] = ("none", "llm", "bot")
     """Arms: none, llm, bot, mission, or bot@P (the bot oracle right with probability P in [0, 1]),
     each optionally +ADVICE (direct, q-filter, select, prior, prior-select, tiebreak: train/planner.py
-    --advice)."""
+    --advice; without it the program's default, tiebreak)."""
     seeds: tuple[int, ...] = (1, 2, 3)
     frames: int = 1_000_000
     """Frame budget of every run."""

@@ -101,6 +101,6 @@ def test_a_checkpoint_keeps_the_advisor_beside_the_dqn(tmp_path):
 
 
 def test_the_teacher_is_asked_as_long_as_an_advisor_learns_its_labels():
-    quiet = PlannerTrainConfig(bonus=0.0, dqn=dqn.DQNConfig(margin_weight=0.0))
+    quiet = PlannerTrainConfig(advice="direct", bonus=0.0, dqn=dqn.DQNConfig(margin_weight=0.0))
     assert not teaching.teacher_heard(quiet, 0)
     assert teaching.teacher_heard(dataclasses.replace(quiet, explore_advice=0.5), 10**6)

@@ -362,22 +362,22 @@ def test_epsilon_schedule():
 
 
 def test_teacher_schedule_anneals_the_margin_only_when_asked():
-    plain = PlannerTrainConfig(bonus=0.2)
+    plain = PlannerTrainConfig(advice="direct", bonus=0.2)
     assert bonus_scale(plain, 10**6) == 0.2 and margin_scale(plain, 10**6) == 1.0
-    bonus_only = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000)
+    bonus_only = PlannerTrainConfig(advice="direct", bonus=0.2, bonus_anneal_frames=1000)
     assert bonus_scale(bonus_only, 250) == pytest.approx(0.15) and bonus_scale(bonus_only, 2000) == 0.0
     assert margin_scale(bonus_only, 2000) == 1.0
-    both = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
+    both = PlannerTrainConfig(advice="direct", bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
     assert margin_scale(both, 250) == pytest.approx(0.75) and margin_scale(both, 1000) == 0.0
     assert bonus_scale(both, 250) == pytest.approx(0.15)
 
 
 def test_teacher_is_heard_until_bonus_and_margin_are_both_annealed():
-    both = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
+    both = PlannerTrainConfig(advice="direct", bonus=0.2, bonus_anneal_frames=1000, anneal_margin=True)
     assert teacher_heard(both, 999) and not teacher_heard(both, 1000)
-    bonus_only = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000)  # the margin loss still uses labels
+    bonus_only = PlannerTrainConfig(advice="direct", bonus=0.2, bonus_anneal_frames=1000)  # the margin loss still uses labels
     assert teacher_heard(bonus_only, 10**6)
-    no_margin = PlannerTrainConfig(bonus=0.2, bonus_anneal_frames=1000, dqn=dqn.DQNConfig(margin_weight=0.0))
+    no_margin = PlannerTrainConfig(advice="direct", bonus=0.2, bonus_anneal_frames=1000, dqn=dqn.DQNConfig(margin_weight=0.0))
     assert teacher_heard(no_margin, 999) and not teacher_heard(no_margin, 1000)
 
 
