@@ -51,7 +51,9 @@ class PlannerTrainConfig:
     bonus: float = 0.1
     """lambda: the agreement bonus is lambda * mean(skill, colour, type match), env rewards <= 1."""
     bonus_anneal_frames: int = 0
-    """If > 0, lambda decays linearly to 0 over this many frames."""
+    """If > 0, lambda decays linearly to 0 over this many frames; with --advice tiebreak the
+    tiebreak's delta does, after which the planner is the DQN's own greedy policy (the prior no
+    longer decides, in training or evaluation) and the teacher is no longer asked."""
     anneal_margin: bool = False
     """With --bonus-anneal-frames, the margin loss's weight decays with lambda, so the teacher's
     whole influence ends there and the DQN finishes on the environment's reward alone, with no

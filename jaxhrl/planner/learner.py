@@ -43,7 +43,8 @@ class Learner:
             self.imitation_values = prior.make_imitation_values(self.net)
         self.q_values = dqn.make_q_values(self.net)
         if cfg.advice == "tiebreak":
-            self.q_values = prior.make_tiebreak_values(self.net, cfg.filter_delta)
+            self.delta = cfg.filter_delta  # the loop anneals it (`teaching.tiebreak_delta`)
+            self.q_values = prior.make_tiebreak_values(self.net, lambda: self.delta)
         self.critic = None
         if cfg.advice in ("q-filter", "select"):
             self.critic = qfilter.flat_start(dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed + 3)))

@@ -39,6 +39,7 @@ from __future__ import annotations
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxhrl.nets.planner import PlannerNet, PlannerNetConfig
 from jaxhrl.planner.dqn import masked
@@ -103,19 +104,24 @@ def make_imitation_values(net: PriorQNet):
         net.apply(params, grid, tokens, mask, method=PriorQNet.prior_logits), valid))
 
 
-def make_tiebreak_values(net: PriorQNet, delta: float):
-    """Jitted ``values(params, grid, tokens, mask, valid) -> [B, 48]`` whose argmax is the
-    tiebreak choice: the masked Q-values, with the prior's choice raised above the best where its
-    own Q-value is within ``delta`` of it (the values are read for their argmax only)."""
+def make_tiebreak_values(net: PriorQNet, delta):
+    """``values(params, grid, tokens, mask, valid) -> [B, 48]`` (one jitted call) whose argmax is
+    the tiebreak choice: the masked Q-values, with the prior's choice raised above the best where
+    its own Q-value is within ``delta`` of it (the values are read for their argmax only).
+    ``delta``: a number, or a function of no arguments that gives the current one (annealed,
+    `teaching.teacher_scale`); at 0 the choice is the DQN's own greedy one."""
 
-    def values(params, grid, tokens, mask, valid):
+    @jax.jit
+    def values_at(params, grid, tokens, mask, valid, delta):
         q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
         q = masked(q, valid)
         teacher, near = teacher_near_best(q, logits, valid, delta)
-        chosen = near[:, None] & (jnp.arange(q.shape[-1]) == teacher[:, None])
+        chosen = near[:, None] & (jnp.arange(q.shape[-1]) == teacher[:, None]) & (delta > 0)
         return jnp.where(chosen, q.max(-1, keepdims=True) + 1.0, q)
 
-    return jax.jit(values)
+    current = delta if callable(delta) else (lambda: delta)
+    return lambda params, grid, tokens, mask, valid: values_at(params, grid, tokens, mask, valid,
+                                                               np.float32(current()))
 
 
 def teacher_near_best(q, logits, valid, delta: float):

@@ -122,9 +122,17 @@ def margin_scale(cfg: PlannerTrainConfig, frames: int) -> float:
     return teacher_scale(cfg, frames) if cfg.anneal_margin else 1.0
 
 
+def tiebreak_delta(cfg: PlannerTrainConfig, frames: int) -> float:
+    """--advice tiebreak: how far below the best Q-value the prior's choice may be and still be
+    taken now (--filter-delta, annealed with the bonus)."""
+    return cfg.filter_delta * teacher_scale(cfg, frames)
+
+
 def teacher_heard(cfg: PlannerTrainConfig, frames: int) -> bool:
     """Whether labels still change the updates (or the advisor, which learns them throughout).
     Once the bonus and the margin loss are both annealed to 0 no new query is sent: an embedded
     LLM would otherwise hold a core to the end."""
+    if cfg.advice == "tiebreak":  # the prior decides nothing once delta is 0
+        return tiebreak_delta(cfg, frames) > 0 or cfg.explore_advice > 0
     return (bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
             or cfg.explore_advice > 0 or cfg.advice in PRIOR_ADVICE)

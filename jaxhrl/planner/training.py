@@ -27,7 +27,7 @@ from jaxhrl.planner.heads import HeadSelector
 from jaxhrl.planner.learner import Learner, grid_shape, planner_net
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.planner.replay import NStep, ReplayBuffer
-from jaxhrl.planner.teaching import Teaching, bonus_scale, margin_scale, teacher_heard
+from jaxhrl.planner.teaching import Teaching, bonus_scale, margin_scale, teacher_heard, tiebreak_delta
 from jaxhrl.planner.timing import Stopwatch
 from jaxhrl.runs import config as run_config
 from jaxhrl.runs.checkpoint import Checkpointer
@@ -83,6 +83,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
     try:
         while frames < cfg.frames:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
+            if cfg.advice == "tiebreak":
+                learner.delta = tiebreak_delta(cfg, frames)
             idx = runner.pending()
             if len(idx):
                 with clock.part("planner_act"):
@@ -228,12 +230,14 @@ def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) ->
 def load_planner(run_dir):
     """(config, params, Q function) of a planner run's latest checkpoint (no optimiser is built):
     with a head selector (--advice select, prior-select) the head its saved windows rate best,
-    as the run's own evaluations used; with tiebreak its choice rule (`prior.make_tiebreak_values`)."""
+    as the run's own evaluations used; with tiebreak its choice rule (`prior.make_tiebreak_values`)
+    with the delta of the checkpoint's frames."""
     cfg = run_config.load(PlannerTrainConfig, run_dir)
     net = planner_net(cfg)
     checkpointer = Checkpointer(pathlib.Path(run_dir) / "checkpoints")
     try:
         params, step = checkpointer.restore_params_and_step()
+        frames = checkpointer.restore_host(step).get("frames", cfg.frames)
         head = 0
         if cfg.advice in ("select", "prior-select"):
             selector = HeadSelector(cfg.num_envs, cfg.seed)
@@ -246,5 +250,5 @@ def load_planner(run_dir):
     if cfg.advice == "prior-select" and head == 0:
         return cfg, params, prior.make_imitation_values(net)
     if cfg.advice == "tiebreak":
-        return cfg, params, prior.make_tiebreak_values(net, cfg.filter_delta)
+        return cfg, params, prior.make_tiebreak_values(net, tiebreak_delta(cfg, frames))
     return cfg, params, dqn.make_q_values(net)

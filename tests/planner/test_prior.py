@@ -107,3 +107,18 @@ def test_tiebreak_takes_the_priors_choice_within_delta_of_the_best_q_value_else_
 
     np.testing.assert_array_equal(with_q(0.03), teacher)  # the teacher's choice is 0.03 below: taken
     np.testing.assert_array_equal(with_q(1.0), 7)  # 1.0 below: the best is taken
+    delta = {"now": 0.05}
+    choose = prior.make_tiebreak_values(net, lambda: delta["now"])  # annealed: read at each call
+    np.testing.assert_array_equal(with_q(0.03), teacher)
+    delta["now"] = 0.0  # annealed away: the DQN's own greedy choice, even 0.03 above the teacher's
+    np.testing.assert_array_equal(with_q(0.03), 7)
+
+
+def test_an_annealed_tiebreak_stops_asking_the_teacher_when_its_delta_reaches_zero():
+    from jaxhrl.planner.teaching import teacher_heard, tiebreak_delta
+
+    cfg = PlannerTrainConfig(teacher="mission", advice="tiebreak", filter_delta=0.04, bonus_anneal_frames=1000)
+    assert tiebreak_delta(cfg, 0) == pytest.approx(0.04) and tiebreak_delta(cfg, 750) == pytest.approx(0.01)
+    assert teacher_heard(cfg, 999) and not teacher_heard(cfg, 1000) and tiebreak_delta(cfg, 5000) == 0.0
+    always = PlannerTrainConfig(teacher="mission", advice="tiebreak")
+    assert tiebreak_delta(always, 10**6) == always.filter_delta and teacher_heard(always, 10**6)
