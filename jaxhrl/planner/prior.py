@@ -134,7 +134,8 @@ def prior_term(net: PriorQNet, delta: float | None = None):
     """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q) -> (loss, metrics)``;
     metrics: the prior's loss and accuracy on the labelled states, ``prior_agreement``, and with
     ``delta`` (tiebreak) ``prior_near``: the share of the batch's states where the prior's choice
-    is within ``delta`` of the best Q-value, i.e. where the teacher still decides."""
+    is within ``delta`` of the best Q-value, i.e. where the teacher still decides (at --filter-delta,
+    also while --bonus-anneal-frames shrinks the acting delta)."""
 
     def term(params, batch, label, has_label, q):
         logits = net.apply(params, batch.grid, batch.tokens, batch.mask, method=PriorQNet.prior_logits)
