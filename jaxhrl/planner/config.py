@@ -78,7 +78,8 @@ class PlannerTrainConfig:
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
     advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak"] = "tiebreak"
-    """How the labels reach the DQN (with --teacher none: nowhere, pure DQN whatever this says).
+    """How the labels reach the DQN (with --teacher none the default is pure DQN; the other modes
+    need a teacher).
     direct (the paper's): the bonus and the margin loss on every labelled transition, which lock
     the DQN on a teacher that is wrong the same way in every state. q-filter: only where a critic trained on the environment's reward alone rates the
     label within --filter-delta of its best choice (`planner/qfilter.py`): a label that the
@@ -94,8 +95,8 @@ class PlannerTrainConfig:
     Q-values learn by TD on the environment's reward alone without it (pure DQN's), and the
     planner, in training and evaluation, takes the prior's choice wherever its Q-value is within
     --filter-delta of the best, else the best: the teacher breaks the near ties, the returns veto
-    it where they show it wrong (the default: as good as pure DQN with a wrong teacher, ahead of
-    it with a right one)."""
+    it where they show it wrong (the default: no lock-in on a teacher wrong the same way in every
+    state; results and limits in docs/results.md)."""
     prior_weight: float = 0.5
     """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
     (returns are at most 1)."""
