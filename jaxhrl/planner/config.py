@@ -21,7 +21,8 @@ class PlannerTrainConfig:
     # What a run saved before these options existed ran with (their defaults changed when they
     # came): a config.json without them is read with these values, so old runs load and resume.
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
-                                  "skill_temperature": 1.0, "advice": "direct"}
+                                  "skill_temperature": 1.0, "advice": "direct",
+                                  "tiebreak_budget": 0.0}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
@@ -104,6 +105,11 @@ class PlannerTrainConfig:
     """--advice q-filter: how far below the critic's best choice a label may be rated and still
     pass; tiebreak: how far below the best Q-value the prior's choice may be and still be taken
     (returns are at most 1)."""
+    tiebreak_budget: float = 0.0
+    """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
+    summed over its decisions (each still within --filter-delta of the best); once spent the
+    episode goes on by the DQN's own greedy choices (`planner/budget.py`). 0: no bound beyond
+    --filter-delta at each decision."""
     audit_fraction: float = 0.0
     """Share of the queried states whose bot-oracle choice is also computed, for the logs only:
     with --advice q-filter, the pass rates of the labels that are and are not the oracle's

@@ -100,8 +100,12 @@ def decision_rows(idx) -> np.ndarray:
 
 
 def greedy_choices(runner, q_values, params, mask_absent: bool = True, idx=None):
-    """([n] greedy choices, [n, 48] valid choices) for the envs ``idx`` of ``runner`` (None: all)."""
+    """([n] greedy choices, [n, 48] valid choices) for the envs ``idx`` of ``runner`` (None: all).
+    A ``q_values`` with a ``greedy`` method (a rule that keeps state per env and episode,
+    `budget.EpisodeBudget`) chooses by it."""
     n = runner.vec.num_envs if idx is None else len(idx)
+    if hasattr(q_values, "greedy"):
+        return q_values.greedy(runner, params, np.arange(n) if idx is None else np.asarray(idx), mask_absent)
     rows = decision_rows(np.arange(runner.vec.num_envs) if idx is None else idx)
     grid, tokens, mask, valid = decision_inputs(runner, mask_absent, rows)
     return np.asarray(q_values(params, grid, tokens, mask, valid)).argmax(-1)[:n], valid[:n]

@@ -12,6 +12,7 @@ import numpy as np
 from jaxhrl.env import envs
 from jaxhrl.nets.planner import PlannerNet
 from jaxhrl.planner import advice, dqn, prior, qfilter
+from jaxhrl.planner.budget import EpisodeBudget
 from jaxhrl.planner.config import PRIOR_ADVICE, PlannerTrainConfig
 
 
@@ -26,6 +27,14 @@ def planner_net(cfg: PlannerTrainConfig):
 def grid_shape(env_id: str) -> tuple[int, int, int]:
     env = envs.make_env(env_id)
     return env.width, env.height, envs.FULL_GRID_CHANNELS
+
+
+def tiebreak_rule(net, cfg: PlannerTrainConfig, delta):
+    """--advice tiebreak's choice rule, as a Q function: per decision (`prior.make_tiebreak_values`)
+    or, with --tiebreak-budget, per episode (`budget.EpisodeBudget`)."""
+    if cfg.tiebreak_budget > 0:
+        return EpisodeBudget(net, cfg.tiebreak_budget, delta)
+    return prior.make_tiebreak_values(net, delta)
 
 
 class Learner:
@@ -44,7 +53,7 @@ class Learner:
         self.q_values = dqn.make_q_values(self.net)
         if cfg.advice == "tiebreak":
             self.delta = cfg.filter_delta  # the loop anneals it (`teaching.tiebreak_delta`)
-            self.q_values = prior.make_tiebreak_values(self.net, lambda: self.delta)
+            self.q_values = tiebreak_rule(self.net, cfg, lambda: self.delta)
         self.critic = None
         if cfg.advice in ("q-filter", "select"):
             self.critic = qfilter.flat_start(dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed + 3)))

@@ -22,9 +22,9 @@ from jaxhrl.env import envs, grammar
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.planner import dqn, prior, qfilter
 from jaxhrl.planner.config import PlannerTrainConfig
-from jaxhrl.planner.evaluation import decision_inputs, evaluate_planner, greedy_choices, greedy_dqn
+from jaxhrl.planner.evaluation import decision_inputs, decision_rows, evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.heads import HeadSelector
-from jaxhrl.planner.learner import Learner, grid_shape, planner_net
+from jaxhrl.planner.learner import Learner, grid_shape, planner_net, tiebreak_rule
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.planner.replay import NStep, ReplayBuffer
 from jaxhrl.planner.teaching import Teaching, bonus_scale, margin_scale, teacher_heard, tiebreak_delta
@@ -42,7 +42,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
     learner = Learner(cfg)
     q_values, advisor = learner.q_values, learner.advisor
     run = Run(cfg, desc=f"planner {cfg.teacher} {cfg.env}", sidecar="replay")
-    fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None, "heads": None}
+    fresh = {"frames": 0, "options": 0, "grad_steps": 0, "episodes": None, "rng": None, "heads": None,
+             "budget": None}
     replay = ReplayBuffer(cfg.dqn.buffer_size, grid_shape(cfg.env))
 
     def load_replay(path, saved):
@@ -64,6 +65,9 @@ def train(cfg: PlannerTrainConfig) -> dict:
     runner = OptionRunner(vec, skills, skills.params, cfg.max_option_frames, cfg.gamma,
                           jax.random.fold_in(jax.random.key(cfg.seed + 1), frames), mask_achieved=cfg.mask_achieved,
                           stopwatch=clock)
+    budget = q_values if hasattr(q_values, "greedy") else None  # --tiebreak-budget: per env and episode
+    if budget is not None:
+        budget.restore(runner, host.get("budget"))
     teaching = Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
     selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice in ("select", "prior-select") else None
@@ -133,6 +137,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 continue
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
             timing = clock.pop()
+            budget_stats = {} if budget is None else budget.pop_stats()  # training's decisions, not evaluation's
             t_eval = time.perf_counter()
             acting = learner.heads()[0 if selector is None else selector.best()]
             ev = evaluate_planner(greedy_dqn(*acting, cfg.mask_absent), cfg.env, cfg.eval_episodes,
@@ -146,10 +151,12 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 last.update(qfilter.pass_rates(last))
             if selector is not None:
                 last.update(selector.pop_stats())
+            last.update(budget_stats)
             run.commit(learner.to_save(), {"frames": frames, "options": options, "grad_steps": grad_steps,
                                "episodes": vec.episodes.tolist(), "rng": rng.bit_generator.state,
                                "replay_size": replay.size, "replay_cursor": replay.cursor,
-                               "heads": None if selector is None else selector.state()}, last, replay.save)
+                               "heads": None if selector is None else selector.state(),
+                               "budget": None if budget is None else budget.state(runner)}, last, replay.save)
             run.bar.set_postfix(success=f"{ev['success_rate']:.2f}", ret=f"{ev['return_mean']:.3f}")
             window = {k: [] for k in window}
             next_log += cfg.log_interval
@@ -176,7 +183,10 @@ def _compile_batch_sizes(runner, heads, mask_absent) -> None:
                        np.ones(size, bool), key, runner.greedy)
     for values, params in heads:
         for size in sizes:
-            greedy_choices(runner, values, params, mask_absent, np.arange(size))
+            if hasattr(values, "greedy"):  # a budget's rule: compiled without spending the envs' budgets
+                values.compile(params, *decision_inputs(runner, mask_absent, decision_rows(np.arange(size))))
+            else:
+                greedy_choices(runner, values, params, mask_absent, np.arange(size))
 
 
 def _greedy(runner, idx, learner, selector, mask_absent):
@@ -230,7 +240,7 @@ def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) ->
 def load_planner(run_dir):
     """(config, params, Q function) of a planner run's latest checkpoint (no optimiser is built):
     with a head selector (--advice select, prior-select) the head its saved windows rate best,
-    as the run's own evaluations used; with tiebreak its choice rule (`prior.make_tiebreak_values`)
+    as the run's own evaluations used; with tiebreak its choice rule (`learner.tiebreak_rule`)
     with the delta of the checkpoint's frames."""
     cfg = run_config.load(PlannerTrainConfig, run_dir)
     net = planner_net(cfg)
@@ -250,5 +260,5 @@ def load_planner(run_dir):
     if cfg.advice == "prior-select" and head == 0:
         return cfg, params, prior.make_imitation_values(net)
     if cfg.advice == "tiebreak":
-        return cfg, params, prior.make_tiebreak_values(net, tiebreak_delta(cfg, frames))
+        return cfg, params, tiebreak_rule(net, cfg, tiebreak_delta(cfg, frames))
     return cfg, params, dqn.make_q_values(net)

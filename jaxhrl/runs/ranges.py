@@ -88,6 +88,7 @@ RANGES: dict[str, Range] = {
     "bot_accuracy": FRACTION,
     "explore_advice": FRACTION,
     "filter_delta": FRACTION,
+    "tiebreak_budget": NON_NEGATIVE,  # 0: no budget per episode
     "audit_fraction": FRACTION,
     "prior_weight": POSITIVE,
     "PlannerThroughputArgs.frames": Range(32, None, True),  # two frames of its 16 envs
