@@ -47,11 +47,15 @@ def generate(env_id: str, frames: int, seed: int, noise: float, canvas: int, num
     rng = np.random.default_rng(seed)
     drive = None if learner is None else _learner_driver(*learner, num_envs, seed)
     reset = np.ones(num_envs, bool)
+    # Each env's distance maps are kept while its grid is unchanged (the agent is not part of
+    # it): the expert's breadth-first searches then run when a door opens, an object moves or an
+    # episode starts, not on every frame, and its labels are the same.
+    routes = [route.RouteCache() for _ in range(num_envs)]
     images, goals, actions = [], [], []
     kept = 0
     while kept < frames:
         goal = [route.goal_of(env) for env in vec.envs]
-        label = np.array([route.env_action(env, g, vec.cache.full_grid(i)) for i, (env, g) in
+        label = np.array([route.env_action(env, g, vec.cache.full_grid(i), routes[i]) for i, (env, g) in
                           enumerate(zip(vec.envs, goal))], np.int32)
         ok = label >= 0
         images.append(obs.image[ok])

@@ -279,3 +279,19 @@ def test_bot_expert_unlocks_the_locked_door_where_door_colours_repeat():
                 break
         assert terminated and reward > 0, seed
         assert env.unwrapped.grid.get(*cell).is_open and tuple(env.unwrapped.front_pos) == cell, seed
+
+
+def test_demonstrations_are_the_same_with_the_route_maps_kept_between_frames(monkeypatch):
+    from jaxhrl.env import route
+    from jaxhrl.skills import demos
+
+    class Recomputed(route.RouteCache):  # every map searched afresh, as on a frame of its own
+        def get(self, grid, targets, carrying, tag, through=False):
+            return route.route_distances(grid, targets, carrying, through)
+
+    level = "JaxHRL-Unlock-3x3-N18-L1-Far-T128-v0"  # keys picked up and doors opened: the grids change
+    kept = demos.generate(level, 600, seed=5, noise=0.2, canvas=22, num_envs=4, noise_actions=6)
+    monkeypatch.setattr(route, "RouteCache", Recomputed)
+    afresh = demos.generate(level, 600, seed=5, noise=0.2, canvas=22, num_envs=4, noise_actions=6)
+    for key in ("image", "goal", "action"):
+        np.testing.assert_array_equal(kept[key], afresh[key])
