@@ -37,7 +37,7 @@ class AblationConfig:
     env: str = "BabyAI-GoToImpUnlock-v0"
     teachers: tuple[str, ...] = ("none", "llm", "bot")
     """Arms: none, llm, bot, mission, or bot@P (the bot oracle right with probability P in [0, 1]),
-    each optionally +ADVICE (direct, q-filter, select, prior, prior-select, tiebreak: train/planner.py
+    each optionally +ADVICE (direct, q-filter, select, prior, prior-select, tiebreak, tiebreak-select: train/planner.py
     --advice; without it the program's default, tiebreak)."""
     seeds: tuple[int, ...] = (1, 2, 3)
     frames: int = 1_000_000
@@ -52,7 +52,7 @@ class AblationConfig:
 
 
 TEACHERS = ("none", "llm", "bot", "mission")
-ADVICE = ("direct", "q-filter", "select", "prior", "prior-select", "tiebreak")
+ADVICE = ("direct", "q-filter", "select", "prior", "prior-select", "tiebreak", "tiebreak-select")
 
 
 def arm_args(arm: str) -> tuple[str, ...]:

@@ -13,7 +13,9 @@ from jaxhrl.skills.frozen import DEFAULT_SKILLS_DIR
 from jaxhrl.teachers.cache import LLMConfig
 
 
-PRIOR_ADVICE = ("prior", "prior-select", "tiebreak")  # the --advice modes that hear the teacher through a prior
+PRIOR_ADVICE = ("prior", "prior-select", "tiebreak", "tiebreak-select")  # the --advice modes that hear the teacher through a prior
+TIEBREAK_ADVICE = ("tiebreak", "tiebreak-select")  # the modes whose Q-values learn by TD alone, the prior beside them
+SELECT_ADVICE = ("select", "prior-select", "tiebreak-select")  # the modes where a head selector picks who plays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,7 +80,7 @@ class PlannerTrainConfig:
     learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
-    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak"] = "tiebreak"
+    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak", "tiebreak-select"] = "tiebreak"
     """How the labels reach the DQN (with --teacher none the default is pure DQN; the other modes
     need a teacher).
     direct (the paper's): the bonus and the margin loss on every labelled transition, which lock
@@ -97,7 +99,10 @@ class PlannerTrainConfig:
     planner, in training and evaluation, takes the prior's choice wherever its Q-value is within
     --filter-delta of the best, else the best: the teacher breaks the near ties, the returns veto
     it where they show it wrong (the default: no lock-in on a teacher wrong the same way in every
-    state; results and limits in docs/results.md)."""
+    state; results and limits in docs/results.md). tiebreak-select: the networks of tiebreak, and
+    each episode played either by the tiebreak rule or by the Q-values' own greedy choice,
+    whichever's recent episodes earned the higher return, evaluation too (as with select): a
+    teacher whose tie-breaking costs return stops being heard (`planner/heads.py`)."""
     prior_weight: float = 0.5
     """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
     (returns are at most 1)."""

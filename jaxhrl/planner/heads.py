@@ -1,11 +1,15 @@
-"""Trust learned from outcomes: which of two Q networks acts, chosen by the returns each earns.
+"""Trust learned from outcomes: which of two Q functions acts, chosen by the outcomes each earns.
 
 With ``--advice select`` two networks learn from the same replay: the taught one (the teacher's
 bonus and margin loss, as with ``direct``) and a critic that never hears the teacher (`qfilter`'s,
 without its filter). With ``--advice prior-select`` the two are one network's two readings
-(`prior`): the prior's own choice (the teacher as learnt) and the sum that learns around it. Each episode is played by one of them, picked at the episode's start: with
-probability ``2 * min_share`` uniformly, else the one whose last ``window`` episodes succeeded
-more often (the taught one on a tie, or while either has fewer than ``min_episodes``). So a right
+(`prior`): the prior's own choice (the teacher as learnt) and the sum that learns around it.
+With ``--advice tiebreak-select`` they are two rules over one network (`prior`'s tiebreak): the
+tiebreak rule and the Q-values' own greedy choice, which learn from both heads' episodes alike,
+and an episode scores its return rather than its success (a teacher's detours cost time before
+they cost successes). Each episode is played by one of them, picked at the episode's start: with
+probability ``2 * min_share`` uniformly, else the one whose last ``window`` episodes scored
+more on average (the taught one on a tie, or while either has fewer than ``min_episodes``). So a right
 teacher keeps acting as long as it pays, a wrong one is outplayed once the critic's own returns
 pass it, and each network plays at least ``min_share`` of the episodes, which keeps the critic's
 data its own in part. Evaluation uses the better of the two by the same windows.
@@ -45,9 +49,10 @@ class HeadSelector:
         self.head[i] = self.rng.integers(len(HEADS)) if explore else self.best()
         self.played[self.head[i]] += 1
 
-    def episode_ended(self, i: int, success: bool) -> None:
-        """Env ``i`` ended an episode: count it for its head, and pick the head of its next one."""
-        self.results[self.head[i]].append(float(success))
+    def episode_ended(self, i: int, score: float) -> None:
+        """Env ``i`` ended an episode with ``score`` (its success, or its return): count it for its
+        head, and pick the head of its next one."""
+        self.results[self.head[i]].append(float(score))
         self._start(i)
 
     def pop_stats(self) -> dict:

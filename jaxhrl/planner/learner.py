@@ -13,14 +13,14 @@ from jaxhrl.env import envs
 from jaxhrl.nets.planner import PlannerNet
 from jaxhrl.planner import advice, dqn, prior, qfilter
 from jaxhrl.planner.budget import EpisodeBudget
-from jaxhrl.planner.config import PRIOR_ADVICE, PlannerTrainConfig
+from jaxhrl.planner.config import PRIOR_ADVICE, TIEBREAK_ADVICE, PlannerTrainConfig
 
 
 def planner_net(cfg: PlannerTrainConfig):
     """The network whose Q-values act: the DQN's, or with ``--advice prior`` (or prior-select)
     the sum of it and the teacher's prior (`prior.PriorQNet`)."""
     if cfg.advice in PRIOR_ADVICE:  # tiebreak: the prior beside pure DQN's Q-values, not added to them
-        return prior.PriorQNet(cfg.net, 0.0 if cfg.advice == "tiebreak" else cfg.prior_weight)
+        return prior.PriorQNet(cfg.net, 0.0 if cfg.advice in TIEBREAK_ADVICE else cfg.prior_weight)
     return PlannerNet(cfg.net)
 
 
@@ -51,7 +51,8 @@ class Learner:
             self.state = prior.flat_start(self.state)
             self.imitation_values = prior.make_imitation_values(self.net)
         self.q_values = dqn.make_q_values(self.net)
-        if cfg.advice == "tiebreak":
+        if cfg.advice in TIEBREAK_ADVICE:
+            self.greedy_values = self.q_values  # tiebreak-select's other head: the Q-values alone
             self.delta = cfg.filter_delta  # the loop anneals it (`teaching.tiebreak_delta`)
             self.q_values = tiebreak_rule(self.net, cfg, lambda: self.delta)
         self.critic = None
@@ -61,7 +62,7 @@ class Learner:
                                                         gate=cfg.advice == "q-filter")
         elif cfg.advice in PRIOR_ADVICE:  # the teacher only through the prior: no margin loss (nor bonus)
             self._update = dqn.make_dqn_update(self.net, dataclasses.replace(cfg.dqn, margin_weight=0.0),
-                                               prior.prior_term(self.net, cfg.filter_delta if cfg.advice == "tiebreak"
+                                               prior.prior_term(self.net, cfg.filter_delta if cfg.advice in TIEBREAK_ADVICE
                                                                 else None))
         else:
             self._update = dqn.make_dqn_update(self.net, cfg.dqn)
@@ -70,11 +71,14 @@ class Learner:
     def heads(self) -> list:
         """(Q function, parameters) of each network that may act, in `heads.HEADS` order: with
         --advice select the taught DQN and the critic; with prior-select the prior's own choice
-        (the teacher as the prior has learnt it) and the sum; else the DQN alone."""
+        (the teacher as the prior has learnt it) and the sum; with tiebreak-select the tiebreak
+        rule and the same Q-values' own greedy choice; else the DQN alone."""
         if self.cfg.advice == "select":
             return [(self.q_values, self.state.params), (self.q_values, self.critic.params)]
         if self.cfg.advice == "prior-select":
             return [(self.imitation_values, self.state.params), (self.q_values, self.state.params)]
+        if self.cfg.advice == "tiebreak-select":
+            return [(self.q_values, self.state.params), (self.greedy_values, self.state.params)]
         return [(self.q_values, self.state.params)]
 
     def to_save(self):

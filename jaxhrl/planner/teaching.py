@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from jaxhrl.planner.config import PRIOR_ADVICE, PlannerTrainConfig
+from jaxhrl.planner.config import PRIOR_ADVICE, TIEBREAK_ADVICE, PlannerTrainConfig
 from jaxhrl.planner.options import OptionRunner
 from jaxhrl.teachers.bot import bot_choice
 
@@ -132,7 +132,7 @@ def teacher_heard(cfg: PlannerTrainConfig, frames: int) -> bool:
     """Whether labels still change the updates (or the advisor, which learns them throughout).
     Once the bonus and the margin loss are both annealed to 0 no new query is sent: an embedded
     LLM would otherwise hold a core to the end."""
-    if cfg.advice == "tiebreak":  # the prior decides nothing once delta is 0
+    if cfg.advice in TIEBREAK_ADVICE:  # the prior decides nothing once delta is 0
         return tiebreak_delta(cfg, frames) > 0 or cfg.explore_advice > 0
     return (bonus_scale(cfg, frames) > 0 or margin_scale(cfg, frames) * cfg.dqn.margin_weight > 0
             or cfg.explore_advice > 0 or cfg.advice in PRIOR_ADVICE)

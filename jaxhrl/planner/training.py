@@ -21,7 +21,7 @@ import numpy as np
 from jaxhrl.env import envs, grammar
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.planner import dqn, prior, qfilter
-from jaxhrl.planner.config import PlannerTrainConfig
+from jaxhrl.planner.config import SELECT_ADVICE, TIEBREAK_ADVICE, PlannerTrainConfig
 from jaxhrl.planner.evaluation import decision_inputs, decision_rows, evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.heads import HeadSelector
 from jaxhrl.planner.learner import Learner, grid_shape, planner_net, tiebreak_rule
@@ -70,7 +70,9 @@ def train(cfg: PlannerTrainConfig) -> dict:
         budget.restore(runner, host.get("budget"))
     teaching = Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
-    selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice in ("select", "prior-select") else None
+    selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice in SELECT_ADVICE else None
+    # tiebreak-select's heads differ in how fast they succeed as much as in whether: scored by return
+    score = "episode_return" if cfg.advice == "tiebreak-select" else "success"
     if selector is not None:
         selector.restore(host.get("heads"))
     env_frames = np.zeros(cfg.num_envs, np.int64)
@@ -87,7 +89,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
     try:
         while frames < cfg.frames:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
-            if cfg.advice == "tiebreak":
+            if cfg.advice in TIEBREAK_ADVICE:
                 learner.delta = tiebreak_delta(cfg, frames)
             idx = runner.pending()
             if len(idx):
@@ -117,7 +119,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
                     window["returns"].append(end.episode_return)
                     window["successes"].append(end.success)
                     if selector is not None:
-                        selector.episode_ended(end.env, end.success)
+                        selector.episode_ended(end.env, getattr(end, score))
                 with clock.part("replay"):
                     for transition, key in nstep.add(end, teaching.keys[end.env]):
                         replay.add(transition, key)
@@ -239,7 +241,7 @@ def _log_line(frames, fps, eps, options, grad_steps, replay_size, window, ev) ->
 
 def load_planner(run_dir):
     """(config, params, Q function) of a planner run's latest checkpoint (no optimiser is built):
-    with a head selector (--advice select, prior-select) the head its saved windows rate best,
+    with a head selector (--advice select, prior-select, tiebreak-select) the head its saved windows rate best,
     as the run's own evaluations used; with tiebreak its choice rule (`learner.tiebreak_rule`)
     with the delta of the checkpoint's frames."""
     cfg = run_config.load(PlannerTrainConfig, run_dir)
@@ -249,7 +251,7 @@ def load_planner(run_dir):
         params, step = checkpointer.restore_params_and_step()
         frames = checkpointer.restore_host(step).get("frames", cfg.frames)
         head = 0
-        if cfg.advice in ("select", "prior-select"):
+        if cfg.advice in SELECT_ADVICE:
             selector = HeadSelector(cfg.num_envs, cfg.seed)
             selector.restore(checkpointer.restore_host(step).get("heads"))
             head = selector.best()
@@ -259,6 +261,8 @@ def load_planner(run_dir):
         checkpointer.close()
     if cfg.advice == "prior-select" and head == 0:
         return cfg, params, prior.make_imitation_values(net)
-    if cfg.advice == "tiebreak":
+    if cfg.advice == "tiebreak-select" and head == 1:
+        return cfg, params, dqn.make_q_values(net)
+    if cfg.advice in TIEBREAK_ADVICE:
         return cfg, params, tiebreak_rule(net, cfg, tiebreak_delta(cfg, frames))
     return cfg, params, dqn.make_q_values(net)

@@ -61,16 +61,21 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("advice,logged", [("prior", "loss/prior_accuracy"), ("prior-select", "select/eval_head"),
-                                           ("select", "select/eval_head"), ("tiebreak", "loss/prior_near")])
+@pytest.mark.parametrize("advice,logged", [("prior", ["loss/prior_accuracy"]), ("prior-select", ["select/eval_head"]),
+                                           ("select", ["select/eval_head"]),
+                                           # tiebreak itself is the default, which the runs above use
+                                           ("tiebreak-select", ["loss/prior_near", "select/eval_head",
+                                                                "tiebreak/followed"])])
 def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
     run_dir = tmp_path / "run"
+    budget = ["--tiebreak-budget", "0.05"] if advice == "tiebreak-select" else []
     out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
-              "--run-dir", str(run_dir))
+              "--run-dir", str(run_dir), *budget)
     assert out.returncode == 0, out.stderr
     line = lines_of(run_dir)[-1]
     taught_directly = advice in ("direct", "q-filter", "select")
-    assert line[logged] is not None and line["planner/bonus_scale"] == (0.1 if taught_directly else 0.0)
+    assert all(line[key] is not None for key in logged)
+    assert line["planner/bonus_scale"] == (0.1 if taught_directly else 0.0)
     out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "2")
     assert out.returncode == 0, out.stderr
     assert last_line(out.stdout)["episodes"] == 2
