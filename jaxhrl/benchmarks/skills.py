@@ -2,11 +2,12 @@
 
 Example: python benchmarks/skills.py --skills-dir skills/grid --episodes 200
 For each skill run folder <skills-dir>/<skill> prints success over held-out episodes (a) on the
-skill's hardest curriculum level and (b) commanded inside each test level that can need the skill:
+skill's hardest curriculum level, (b) on that level's small-room twin (`levels.SMALL_ROOMS`: 3x3
+rooms of side 4) and (c) commanded inside each test level that can need the skill:
 random achievable goals from states the BabyAI bot reached playing the level's own mission (the
 `jaxhrl.env.midway` levels, on held-out seeds). UnblockPickup never needs unlock (no locked door);
 GoToObjMazeOpen needs only goto and pickup (every door is open). The last line is one JSON object
-{skill: {"level": x, "commanded": {test level: y, ...}}}.
+{skill: {"level": x, "small_rooms": s, "commanded": {test level: y, ...}}}.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def main(argv=None) -> dict:
     result = {}
     names = list(midway.TEST_LEVELS)
     print(f"actions sampled at temperature {temperature:g}" if not args.greedy else "greedy actions")
-    print(f"{'skill':8s} {'hardest level':38s} {'level':>6s} " + " ".join(f"{n[:15]:>15s}" for n in names))
+    print(f"{'skill':8s} {'hardest level':38s} {'level':>6s} {'small':>6s} " + " ".join(f"{n[:15]:>15s}" for n in names))
     for skill, run_dir in runs.items():
         cfg, _, params, act = cli.load_run(load_policy, run_dir)
         params = with_temperature(params, temperature)
@@ -62,10 +63,12 @@ def main(argv=None) -> dict:
         hardest = levels.SCENES[skill][-1][-1].env_id
         commanded = {f"BabyAI-{name}-v0": success(midway.env_id(skill, name))
                      for name, (_, _, skills) in midway.TEST_LEVELS.items() if skill in skills}
-        result[skill] = {"level": success(hardest), "commanded": commanded}
+        result[skill] = {"level": success(hardest), "small_rooms": success(levels.SMALL_ROOMS[skill].env_id),
+                         "commanded": commanded}
         cells = [f"{commanded[f'BabyAI-{n}-v0']:15.3f}" if f"BabyAI-{n}-v0" in commanded else f"{'-':>15s}"
                  for n in names]
-        print(f"{skill:8s} {hardest:38s} {result[skill]['level']:6.3f} " + " ".join(cells), flush=True)
+        print(f"{skill:8s} {hardest:38s} {result[skill]['level']:6.3f} {result[skill]['small_rooms']:6.3f} "
+              + " ".join(cells), flush=True)
     cli.print_line(result)
     return result
 

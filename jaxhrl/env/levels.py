@@ -246,7 +246,14 @@ SCENES: dict[str, list[list[LevelSpec]]] = {
 # A strict twin of every pickup level, for fine-tuning (`LevelSpec.strict`): ``...-Strict-v0``.
 STRICT_PICKUP = [dataclasses.replace(s, strict=True) for scene in SCENES["pickup"] for s in scene]
 
-for _spec in [spec for scenes in SCENES.values() for scene in scenes for spec in scene] + STRICT_PICKUP:
+# Each skill's far level with BabyAI's small rooms: 3x3 rooms of side 4 (2x2 free cells each, a
+# 10x10 grid), for the skills benchmark. Side 3 leaves one free cell a room, where placing the
+# goal and its distractors mostly fails BabyAI's rejection sampling.
+SMALL_ROOMS = {skill: LevelSpec(skill, 3, 3, distractors=4, locked=1, far=True, room_size=4, max_steps=128)
+               for skill in SCENES}
+
+for _spec in ([spec for scenes in SCENES.values() for scene in scenes for spec in scene] + STRICT_PICKUP
+              + list(SMALL_ROOMS.values())):
     register(_spec)
 for _skill in SCENES:
     _register(impunlock_env_id(_skill), ImpUnlockSkillLevel, skill=_skill)

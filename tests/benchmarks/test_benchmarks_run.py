@@ -63,7 +63,7 @@ def test_planner_throughput_refuses_bad_input_before_any_work():
 def test_skills_evaluates_a_skill_on_its_level_and_commanded(tmp_path):
     (tmp_path / "goto").symlink_to(ROOT / "skills" / "grid" / "goto")  # one skill of the set: the same code
     line = bench("skills", "--skills-dir", tmp_path, "--episodes", 1)
-    assert set(line) == {"goto"} and 0 <= line["goto"]["level"] <= 1
+    assert set(line) == {"goto"} and 0 <= line["goto"]["level"] <= 1 and 0 <= line["goto"]["small_rooms"] <= 1
     assert LEVEL in line["goto"]["commanded"]
 
 
