@@ -14,6 +14,12 @@ teacher keeps acting as long as it pays, a wrong one is outplayed once the criti
 pass it, and each network plays at least ``min_share`` of the episodes, which keeps the critic's
 data its own in part. Evaluation uses the better of the two by the same windows.
 
+With ``aligned`` (tiebreak-select) the two are compared over the same stretch of training: the
+scores of each head's episodes among the last ``window / min_share`` episodes of either, not
+each head's own last ``window``. Otherwise the head that plays less is judged by older
+episodes, from when the Q-values were worse (and at the start by the first episodes, which all
+go to the taught head), and a head once behind rarely gets back.
+
 The selector draws from a generator of its own, so choosing heads does not change the loop's
 other random draws; its windows and generator are saved with the run.
 """
@@ -29,20 +35,29 @@ HEADS = ("taught", "critic")
 
 class HeadSelector:
     def __init__(self, num_envs: int, seed: int, window: int = 100, min_share: float = 0.2,
-                 min_episodes: int = 20):
+                 min_episodes: int = 20, aligned: bool = False):
         self.window, self.min_share, self.min_episodes = window, min_share, min_episodes
+        self.aligned = aligned
         self.rng = np.random.default_rng([seed, 4])
         self.results = [deque(maxlen=window) for _ in HEADS]
+        self.recent = deque(maxlen=int(window / min_share))  # (head, score) of either's episodes, aligned
         self.head = np.zeros(num_envs, np.int64)
         self.played = np.zeros(len(HEADS), np.int64)  # episodes started per head since the last log
         for i in range(num_envs):
             self._start(i)
 
     def best(self) -> int:
-        if min(len(r) for r in self.results) < self.min_episodes:
+        results = self._windows()
+        if min(len(r) for r in results) < self.min_episodes:
             return 0
-        taught, critic = (np.mean(r) for r in self.results)
+        taught, critic = (np.mean(r) for r in results)
         return int(critic > taught)
+
+    def _windows(self) -> list:
+        """Each head's scores that the comparison reads."""
+        if not self.aligned:
+            return self.results
+        return [[score for head, score in self.recent if head == h] for h in range(len(HEADS))]
 
     def _start(self, i: int) -> None:
         explore = self.rng.random() < 2 * self.min_share
@@ -53,19 +68,20 @@ class HeadSelector:
         """Env ``i`` ended an episode with ``score`` (its success, or its return): count it for its
         head, and pick the head of its next one."""
         self.results[self.head[i]].append(float(score))
+        self.recent.append((int(self.head[i]), float(score)))
         self._start(i)
 
     def pop_stats(self) -> dict:
         out = {"select/critic_share": float(self.played[1] / max(1, self.played.sum())),
                "select/eval_head": float(self.best())}
-        for name, results in zip(HEADS, self.results):
+        for name, results in zip(HEADS, self._windows()):
             out[f"select/{name}_success"] = float(np.mean(results)) if results else None
         self.played[:] = 0
         return out
 
     def state(self) -> dict:
         return {"rng": self.rng.bit_generator.state, "results": [list(r) for r in self.results],
-                "head": self.head.tolist()}
+                "head": self.head.tolist(), "recent": [list(x) for x in self.recent]}
 
     def restore(self, state: dict | None) -> None:
         if not state:
@@ -73,3 +89,4 @@ class HeadSelector:
         self.rng.bit_generator.state = state["rng"]
         self.results = [deque(r, maxlen=self.window) for r in state["results"]]
         self.head = np.array(state["head"], np.int64)
+        self.recent = deque((tuple(x) for x in state.get("recent", ())), maxlen=self.recent.maxlen)

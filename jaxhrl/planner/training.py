@@ -70,7 +70,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
         budget.restore(runner, host.get("budget"))
     teaching = Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
-    selector = HeadSelector(cfg.num_envs, cfg.seed) if cfg.advice in SELECT_ADVICE else None
+    selector = (HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select")
+                if cfg.advice in SELECT_ADVICE else None)
     # tiebreak-select's heads differ in how fast they succeed as much as in whether: scored by return
     score = "episode_return" if cfg.advice == "tiebreak-select" else "success"
     if selector is not None:
@@ -252,7 +253,7 @@ def load_planner(run_dir):
         frames = checkpointer.restore_host(step).get("frames", cfg.frames)
         head = 0
         if cfg.advice in SELECT_ADVICE:
-            selector = HeadSelector(cfg.num_envs, cfg.seed)
+            selector = HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select")
             selector.restore(checkpointer.restore_host(step).get("heads"))
             head = selector.best()
         if cfg.advice == "select" and head == 1:  # the critic: the companion after the advisor, if any

@@ -88,7 +88,7 @@ def test_the_network_with_more_recent_successes_plays_and_each_keeps_its_share()
     for _ in range(400):
         for env in range(4):
             head = selector.head[env]
-            selector.episode_ended(env, success=head == 1)  # only the critic succeeds
+            selector.episode_ended(env, head == 1)  # only the critic succeeds
     stats = selector.pop_stats()
     assert selector.best() == 1 and stats["select/eval_head"] == 1.0
     assert 0.7 < stats["select/critic_share"] < 0.9  # best 60 % of the time, plus half the uniform 40 %
@@ -97,3 +97,23 @@ def test_the_network_with_more_recent_successes_plays_and_each_keeps_its_share()
     again.restore(selector.state())
     assert again.best() == 1 and again.head.tolist() == selector.head.tolist()
     assert again.rng.random() == selector.rng.random()
+
+
+def test_aligned_windows_judge_both_heads_by_the_same_stretch_of_training():
+    def play(selector, phases):
+        for episodes, score in phases:  # score(head) of every episode in the phase
+            for _ in range(episodes):
+                for env in range(4):
+                    selector.episode_ended(env, score(selector.head[env]))
+
+    # The taught head is a little behind early, then well ahead; the critic won the early windows,
+    # so it plays most episodes, and the taught head's own last 50 go back to the early phase.
+    phases = [(60, lambda h: 0.15 + 0.1 * h), (25, lambda h: 0.8 - 0.3 * h)]
+    own, aligned = (HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=a)
+                    for a in (False, True))
+    play(own, phases)
+    play(aligned, phases)
+    assert own.best() == 1 and aligned.best() == 0
+    again = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=True)
+    again.restore(aligned.state())
+    assert again.best() == 0 and list(again.recent) == list(aligned.recent)
