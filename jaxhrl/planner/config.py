@@ -24,7 +24,7 @@ class PlannerTrainConfig:
     # came): a config.json without them is read with these values, so old runs load and resume.
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
                                   "skill_temperature": 1.0, "advice": "direct",
-                                  "tiebreak_budget": 0.0}
+                                  "tiebreak_budget": 0.0, "dqn.clip_each_network": False}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 

@@ -48,6 +48,12 @@ class DQNConfig:
     """Polyak factor of the target network per gradient step."""
     huber_delta: float = 1.0
     max_grad_norm: float = 10.0
+    clip_each_network: bool = True
+    """With a prior beside the Q-values (`prior.PriorQNet`: --advice prior, prior-select,
+    tiebreak, tiebreak-select), clip the Q-network's and the prior's gradients each by its own
+    norm: under one norm over both, the prior's cross-entropy (its gradient 100-200x the TD
+    loss's) scales the Q-values' steps down by how many labels a batch holds, so what they learn
+    would depend on the teacher. False: one norm over both (runs saved before this option)."""
     eps_start: float = 1.0
     eps_end: float = 0.05
     eps_fraction: float = 0.25
@@ -84,8 +90,24 @@ def match_matrix() -> np.ndarray:
                      for a in c], np.float32) / 3.0
 
 
+def clip_each_network(max_norm: float) -> optax.GradientTransformation:
+    """`optax.clip_by_global_norm` on the Q-network and on the prior separately where the
+    parameters hold both (top-level "q" and "prior"), else on the whole tree as usual. Stateless,
+    like the clip it replaces, so checkpoints keep their shape."""
+    clip = optax.clip_by_global_norm(max_norm)
+
+    def update(updates, params=None):
+        top = updates["params"]
+        if set(top) != {"q", "prior"}:
+            return clip.update(updates, clip.init(updates))[0]
+        return {**updates, "params": {k: clip.update(v, clip.init(v))[0] for k, v in top.items()}}
+
+    return optax.stateless(update)
+
+
 def init_dqn_state(net: PlannerNet, cfg: DQNConfig, grid_shape, key) -> DQNState:
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
+    clip = clip_each_network if cfg.clip_each_network else optax.clip_by_global_norm
+    tx = optax.chain(clip(cfg.max_grad_norm), optax.adam(cfg.lr))
 
     def create(key):
         params = net.init(key, jnp.zeros((1, *grid_shape), jnp.uint8), jnp.ones((1, 4), jnp.int32),

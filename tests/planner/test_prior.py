@@ -135,3 +135,23 @@ def test_tiebreak_select_plays_the_tiebreak_rule_or_the_same_q_values_greedy_cho
     teacher = np.asarray(learner.net.apply(params, *inputs[:3], method=prior.PriorQNet.prior_logits)).argmax(-1)
     np.testing.assert_array_equal(np.asarray(greedy(params, *inputs)).argmax(-1), q.argmax(-1))
     np.testing.assert_array_equal(np.asarray(rule(params, *inputs)).argmax(-1), teacher)  # flat start: all tie
+
+
+def test_the_labels_leave_the_q_values_steps_unchanged_when_each_network_is_clipped_on_its_own():
+    net = prior.PriorQNet(TINY, 0.0)
+    batch = _batch(np.random.default_rng(5))
+    label = np.arange(8, dtype=np.int32)
+
+    def q_after(cfg, labelled):  # the Q-network's parameters after three steps on one batch
+        state = dqn.init_dqn_state(net, cfg, (6, 6, 6), jax.random.key(0))
+        update = dqn.make_dqn_update(net, cfg, prior.prior_term(net, 0.05))
+        for _ in range(3):
+            state, metrics = update(state, batch, label, np.full(8, labelled), 0.0, False, 0.0)
+        return jax.device_get(state.params["params"]["q"]), float(metrics["grad_norm"])
+
+    for clip_each in (True, False):
+        cfg = dqn.DQNConfig(margin_weight=0.0, max_grad_norm=0.5, clip_each_network=clip_each)
+        (taught, norm), (untaught, _) = q_after(cfg, True), q_after(cfg, False)
+        assert norm > cfg.max_grad_norm  # the prior's loss alone is over the clip
+        same = all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(taught), jax.tree.leaves(untaught)))
+        assert same == clip_each  # one norm over both: the labels shrink the Q-values' steps
