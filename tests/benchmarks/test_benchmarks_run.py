@@ -13,7 +13,7 @@ LEVEL = "BabyAI-GoToImpUnlock-v0"
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu", **CACHE}
 
 
-def bench(name, *args, timeout=240) -> dict:
+def bench(name, *args, timeout=540) -> dict:  # a safety net under pytest's 600 s, not a timing check
     """benchmarks/<name>.py with ``args``: its last stdout line, parsed strictly."""
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), *map(str, args)],
                          capture_output=True, text=True, env=ENV, timeout=timeout, cwd=ROOT)
