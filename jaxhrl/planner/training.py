@@ -140,11 +140,13 @@ def train(cfg: PlannerTrainConfig) -> dict:
                 continue
             fps = (frames - frames_log) / (time.perf_counter() - t_log)
             timing = clock.pop()
-            budget_stats = {} if budget is None else budget.pop_stats()  # training's decisions, not evaluation's
+            budget_stats = {} if budget is None else budget.pop_stats()  # this interval's training decisions
             t_eval = time.perf_counter()
             acting = learner.heads()[0 if selector is None else selector.best()]
             ev = evaluate_planner(greedy_dqn(*acting, cfg.mask_absent), cfg.env, cfg.eval_episodes,
                                   skills, cfg.max_option_frames, cfg.gamma, mask_achieved=cfg.mask_achieved)
+            if budget is not None:
+                budget.pop_stats()  # the evaluation's decisions, dropped: the figures are training's
             last = _log_line(frames, fps, eps, options, grad_steps, replay.size, window, ev)
             last.update(timing, **{"time/eval_s": round(time.perf_counter() - t_eval, 3)})
             last["planner/bonus_scale"] = bonus_scale(cfg, frames)
