@@ -16,6 +16,10 @@ continues on the DQN's own greedy choices. A right teacher's choices cost nothin
 estimate wherever the estimate agrees with it (and nothing at all while the Q-values are still
 flat at the start), so it keeps deciding; a teacher whose choices the returns rate lower stops
 deciding after a few of them, in training and in evaluation alike.
+
+Measured at Figure 4's schedule (docs/results.md): at a budget of 0.05 the embedded LLM's run is
+no better than with plain tiebreak although the prior decides a fifth as often, and the oracle
+and the dial lose most of their lead; so it is off by default.
 """
 
 from __future__ import annotations

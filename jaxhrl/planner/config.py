@@ -113,8 +113,8 @@ class PlannerTrainConfig:
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the
-    episode goes on by the DQN's own greedy choices (`planner/budget.py`). 0: no bound beyond
-    --filter-delta at each decision."""
+    episode goes on by the DQN's own greedy choices (`planner/budget.py`). 0 (the default; 0.05
+    lifted no teacher, docs/results.md): no bound beyond --filter-delta at each decision."""
     audit_fraction: float = 0.0
     """Share of the queried states whose bot-oracle choice is also computed, for the logs only:
     with --advice q-filter, the pass rates of the labels that are and are not the oracle's
