@@ -32,7 +32,7 @@ import numpy as np
 
 from jaxhrl.planner.dqn import masked
 from jaxhrl.planner.evaluation import decision_inputs, decision_rows
-from jaxhrl.planner.prior import PriorQNet, make_tiebreak_values
+from jaxhrl.planner.prior import PriorQNet, make_tiebreak_values, prior_choice
 
 
 class EpisodeBudget:
@@ -78,8 +78,9 @@ class EpisodeBudget:
 
     def _left(self, runner, idx) -> np.ndarray:
         """The budget left to the current episode of each env ``idx`` (full at a new episode)."""
-        episode, left = self._budgets.setdefault(runner, (np.full(runner.vec.num_envs, -1, np.int64),
-                                                          np.zeros(runner.vec.num_envs)))
+        if runner not in self._budgets:  # (not setdefault: its arrays would be built at every decision)
+            self._budgets[runner] = (np.full(runner.vec.num_envs, -1, np.int64), np.zeros(runner.vec.num_envs))
+        episode, left = self._budgets[runner]
         new = idx[episode[idx] != runner.vec.episodes[idx]]
         episode[new], left[new] = runner.vec.episodes[new], self.budget
         return left[idx]
@@ -109,5 +110,5 @@ def _tiebreak_parts(net, params, grid, tokens, mask, valid):
     """([B] the best choice, [B] the prior's choice, [B] how far the latter's Q-value is below the best)."""
     q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
     q = masked(q, valid)
-    teacher = jnp.argmax(masked(logits, valid), -1)
+    teacher = prior_choice(logits, valid)
     return jnp.argmax(q, -1), teacher, q.max(-1) - jnp.take_along_axis(q, teacher[:, None], -1)[:, 0]

@@ -124,9 +124,14 @@ def make_tiebreak_values(net: PriorQNet, delta):
                                                                np.float32(current()))
 
 
+def prior_choice(logits, valid):
+    """[B] the teacher's choice as the prior has learnt it: its likeliest valid choice."""
+    return jnp.argmax(masked(logits, valid), -1)
+
+
 def teacher_near_best(q, logits, valid, delta: float):
     """([B] the prior's choice, [B] whether its masked Q-value ``q`` is within ``delta`` of the best)."""
-    teacher = jnp.argmax(masked(logits, valid), -1)
+    teacher = prior_choice(logits, valid)
     return teacher, jnp.take_along_axis(q, teacher[:, None], -1)[:, 0] >= q.max(-1) - delta
 
 
