@@ -41,12 +41,13 @@ class EpisodeBudget:
     Called like a Q function it is plain tiebreak (the argmax of its values is the choice for
     states whose episode is not known); `greedy` is the budgeted rule, which `greedy_choices`
     uses. Each runner it sees gets its own budgets (a new evaluation starts full), kept until
-    the runner is gone; ``delta`` is a number or a function of no arguments (annealed)."""
+    the runner is gone; ``delta`` is a number or a function of no arguments (annealed), a share
+    of the best Q-value with ``relative`` (`prior.allowed_gap`)."""
 
-    def __init__(self, net: PriorQNet, budget: float, delta):
-        self.budget = budget
+    def __init__(self, net: PriorQNet, budget: float, delta, relative: bool = False):
+        self.budget, self.relative = budget, relative
         self.delta = delta if callable(delta) else (lambda: delta)
-        self._values = make_tiebreak_values(net, self.delta)
+        self._values = make_tiebreak_values(net, self.delta, relative)
         self._parts = jax.jit(lambda params, grid, tokens, mask, valid: _tiebreak_parts(
             net, params, grid, tokens, mask, valid))
         self._budgets: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -65,10 +66,11 @@ class EpisodeBudget:
         n = len(idx)
         rows = decision_rows(idx)
         grid, tokens, mask, valid = decision_inputs(runner, mask_absent, rows)
-        best, teacher, gap = (np.asarray(x)[:n] for x in self._parts(params, grid, tokens, mask, valid))
+        best, best_q, teacher, gap = (np.asarray(x)[:n] for x in self._parts(params, grid, tokens, mask, valid))
         left = self._left(runner, idx)
         delta = float(self.delta())
-        follow = (gap <= np.minimum(delta, left)) & (delta > 0)
+        allowed = delta * np.maximum(best_q, 0.0) if self.relative else delta
+        follow = (gap <= np.minimum(allowed, left)) & (delta > 0)
         spend = np.where(follow, np.maximum(gap, 0.0), 0.0)
         self._budgets[runner][1][idx] = left - spend
         self.decisions += n
@@ -107,8 +109,10 @@ class EpisodeBudget:
 
 
 def _tiebreak_parts(net, params, grid, tokens, mask, valid):
-    """([B] the best choice, [B] the prior's choice, [B] how far the latter's Q-value is below the best)."""
+    """([B] the best choice, [B] its Q-value, [B] the prior's choice, [B] how far the latter's
+    Q-value is below the best)."""
     q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
     q = masked(q, valid)
     teacher = prior_choice(logits, valid)
-    return jnp.argmax(q, -1), teacher, q.max(-1) - jnp.take_along_axis(q, teacher[:, None], -1)[:, 0]
+    best = q.max(-1)
+    return jnp.argmax(q, -1), best, teacher, best - jnp.take_along_axis(q, teacher[:, None], -1)[:, 0]

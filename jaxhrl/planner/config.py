@@ -24,7 +24,8 @@ class PlannerTrainConfig:
     # came): a config.json without them is read with these values, so old runs load and resume.
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
                                   "skill_temperature": 1.0, "advice": "direct",
-                                  "tiebreak_budget": 0.0, "dqn.clip_each_network": False}
+                                  "tiebreak_budget": 0.0, "dqn.clip_each_network": False,
+                                  "tiebreak_relative": False}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
@@ -110,6 +111,11 @@ class PlannerTrainConfig:
     """--advice q-filter: how far below the critic's best choice a label may be rated and still
     pass; tiebreak: how far below the best Q-value the prior's choice may be and still be taken
     (returns are at most 1)."""
+    tiebreak_relative: bool = False
+    """--advice tiebreak: --filter-delta is a share of the best Q-value, not an amount of it: the
+    prior's choice is taken where its Q-value is at least (1 - delta) times the best (where the
+    best is not positive, only on an exact tie), so the teacher decides no tie among choices the
+    DQN rates all near 0 (`prior.allowed_gap`)."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the

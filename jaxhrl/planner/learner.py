@@ -33,8 +33,8 @@ def tiebreak_rule(net, cfg: PlannerTrainConfig, delta):
     """--advice tiebreak's choice rule, as a Q function: per decision (`prior.make_tiebreak_values`)
     or, with --tiebreak-budget, per episode (`budget.EpisodeBudget`)."""
     if cfg.tiebreak_budget > 0:
-        return EpisodeBudget(net, cfg.tiebreak_budget, delta)
-    return prior.make_tiebreak_values(net, delta)
+        return EpisodeBudget(net, cfg.tiebreak_budget, delta, cfg.tiebreak_relative)
+    return prior.make_tiebreak_values(net, delta, cfg.tiebreak_relative)
 
 
 class Learner:
@@ -63,7 +63,7 @@ class Learner:
         elif cfg.advice in PRIOR_ADVICE:  # the teacher only through the prior: no margin loss (nor bonus)
             self._update = dqn.make_dqn_update(self.net, dataclasses.replace(cfg.dqn, margin_weight=0.0),
                                                prior.prior_term(self.net, cfg.filter_delta if cfg.advice in TIEBREAK_ADVICE
-                                                                else None))
+                                                                else None, cfg.tiebreak_relative))
         else:
             self._update = dqn.make_dqn_update(self.net, cfg.dqn)
         self.advisor = Advisor(cfg, self.net) if cfg.explore_advice > 0 else None

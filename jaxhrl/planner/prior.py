@@ -104,10 +104,11 @@ def make_imitation_values(net: PriorQNet):
         net.apply(params, grid, tokens, mask, method=PriorQNet.prior_logits), valid))
 
 
-def make_tiebreak_values(net: PriorQNet, delta):
+def make_tiebreak_values(net: PriorQNet, delta, relative: bool = False):
     """``values(params, grid, tokens, mask, valid) -> [B, 48]`` (one jitted call) whose argmax is
     the tiebreak choice: the masked Q-values, with the prior's choice raised above the best where
-    its own Q-value is within ``delta`` of it (the values are read for their argmax only).
+    its own Q-value is within ``delta`` of it (``relative``: within that share of it,
+    `allowed_gap`; the values are read for their argmax only).
     ``delta``: a number, or a function of no arguments that gives the current one (annealed,
     `teaching.teacher_scale`); at 0 the choice is the DQN's own greedy one."""
 
@@ -115,7 +116,7 @@ def make_tiebreak_values(net: PriorQNet, delta):
     def values_at(params, grid, tokens, mask, valid, delta):
         q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
         q = masked(q, valid)
-        teacher, near = teacher_near_best(q, logits, valid, delta)
+        teacher, near = teacher_near_best(q, logits, valid, delta, relative)
         chosen = near[:, None] & (jnp.arange(q.shape[-1]) == teacher[:, None]) & (delta > 0)
         return jnp.where(chosen, q.max(-1, keepdims=True) + 1.0, q)
 
@@ -129,13 +130,24 @@ def prior_choice(logits, valid):
     return jnp.argmax(masked(logits, valid), -1)
 
 
-def teacher_near_best(q, logits, valid, delta: float):
-    """([B] the prior's choice, [B] whether its masked Q-value ``q`` is within ``delta`` of the best)."""
+def allowed_gap(best, delta, relative: bool):
+    """How far below the best Q-value ``best`` a choice may be and still count as a near tie:
+    ``delta``, or with ``relative`` that share of the best (nothing where the best is not
+    positive: only exact ties). Relative, the rule does not depend on the scale of the
+    rewards, and where the DQN expects little (a state it has not yet learnt to get out of, whose
+    choices are all near 0) the teacher decides no tie that the DQN's own noise makes: there
+    pure DQN's greedy choice, tried and priced down in turn, is what explores."""
+    return delta * jnp.maximum(best, 0.0) if relative else delta
+
+
+def teacher_near_best(q, logits, valid, delta: float, relative: bool = False):
+    """([B] the prior's choice, [B] whether its masked Q-value ``q`` is within `allowed_gap` of the best)."""
     teacher = prior_choice(logits, valid)
-    return teacher, jnp.take_along_axis(q, teacher[:, None], -1)[:, 0] >= q.max(-1) - delta
+    best = q.max(-1)
+    return teacher, jnp.take_along_axis(q, teacher[:, None], -1)[:, 0] >= best - allowed_gap(best, delta, relative)
 
 
-def prior_term(net: PriorQNet, delta: float | None = None):
+def prior_term(net: PriorQNet, delta: float | None = None, relative: bool = False):
     """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q) -> (loss, metrics)``;
     metrics: the prior's loss and accuracy on the labelled states, ``prior_agreement``, and with
     ``delta`` (tiebreak) ``prior_near``: the share of the batch's states where the prior's choice
@@ -148,7 +160,7 @@ def prior_term(net: PriorQNet, delta: float | None = None):
         # How much the teacher still decides: the share of the batch's states whose acting choice
         # (the sum's greedy one) is the prior's own.
         q = masked(q, batch.valid)
-        teacher, near = teacher_near_best(q, logits, batch.valid, 0.0 if delta is None else delta)
+        teacher, near = teacher_near_best(q, logits, batch.valid, 0.0 if delta is None else delta, relative)
         same = jnp.argmax(q, -1) == teacher
         metrics = {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}
         if delta is not None:

@@ -87,3 +87,11 @@ def test_an_unbounded_budget_chooses_as_plain_tiebreak_and_the_q_function_is_pla
 def test_the_learner_acts_by_the_budget_only_when_one_is_set():
     assert isinstance(Learner(PlannerTrainConfig(teacher="mission", tiebreak_budget=0.1)).q_values, EpisodeBudget)
     assert not hasattr(Learner(PlannerTrainConfig(teacher="mission")).q_values, "greedy")
+
+
+def test_a_relative_budget_rule_counts_ties_as_shares_of_the_best_q_value():
+    net, params, teacher, runner = _setup(0.03)  # the teacher's choice 0.03 below a best of 0.03
+    np.testing.assert_array_equal(EpisodeBudget(net, 1e9, 0.05).greedy(runner, params, np.arange(8))[0], teacher)
+    relative = EpisodeBudget(net, 1e9, 0.05, relative=True)
+    np.testing.assert_array_equal(relative.greedy(runner, params, np.arange(8))[0], BEST)
+    assert relative.pop_stats()["tiebreak/followed"] == 0.0

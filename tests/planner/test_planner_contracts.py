@@ -77,12 +77,14 @@ def test_a_run_saved_before_the_new_options_loads_as_it_ran(tmp_path):
     data = json.loads((tmp_path / "config.json").read_text())
     del data["mask_achieved"], data["net"]["head"], data["dqn"]["margin_weight"]  # as saved before they existed
     del data["skill_temperature"], data["advice"], data["tiebreak_budget"], data["dqn"]["clip_each_network"]
+    del data["tiebreak_relative"]
     (tmp_path / "config.json").write_text(json.dumps(data))
     old = run_config.load(PlannerTrainConfig, tmp_path)
     assert (old.mask_achieved, old.net.head, old.dqn.margin_weight) == (False, "flat", 0.0)
     assert old.skill_temperature == 1.0  # the skills acted as trained, whatever their set says now
     assert old.advice == "direct"  # taught by the bonus and the margin loss, as runs were then
     assert old.tiebreak_budget == 0.0 and not old.dqn.clip_each_network  # one norm over both networks, as then
+    assert not old.tiebreak_relative  # delta an amount of Q-value
     assert old.dqn.lr == PlannerTrainConfig().dqn.lr  # every other key as saved
 
 

@@ -2,6 +2,7 @@
 never moves the prior, the labels never move the DQN, and the prior learns the teacher."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -112,6 +113,46 @@ def test_tiebreak_takes_the_priors_choice_within_delta_of_the_best_q_value_else_
     np.testing.assert_array_equal(with_q(0.03), teacher)
     delta["now"] = 0.0  # annealed away: the DQN's own greedy choice, even 0.03 above the teacher's
     np.testing.assert_array_equal(with_q(0.03), 7)
+
+
+def test_a_relative_delta_is_a_share_of_the_best_q_value_and_only_exact_ties_below_zero():
+    q = jnp.array([[1.0, 0.96, 0.9], [0.02, 0.0195, 0.0], [0.0, 0.0, -0.1], [-0.1, -0.1001, -0.2]])
+    valid = jnp.ones_like(q, bool)
+    logits = jnp.array([[0.0, 1.0, 0.0]] * 4)  # the prior names choice 1 in every state
+    absolute = np.asarray(prior.teacher_near_best(q, logits, valid, 0.05)[1])
+    relative = np.asarray(prior.teacher_near_best(q, logits, valid, 0.05, relative=True)[1])
+    np.testing.assert_array_equal(absolute, [True, True, True, True])
+    # 0.96 >= 0.95 * 1; 0.0195 >= 0.95 * 0.02 = 0.019; an exact tie at 0; below 0 nothing passes but a tie
+    np.testing.assert_array_equal(relative, [True, True, True, False])
+    np.testing.assert_array_equal(np.asarray(prior.teacher_near_best(q * 10, logits, valid, 0.05, relative=True)[1]),
+                                  relative)  # the same rule whatever the scale of the rewards
+
+
+def test_a_relative_tiebreak_leaves_the_ties_of_a_state_rated_near_zero_to_the_q_values():
+    from jaxhrl.planner.budget import EpisodeBudget
+
+    net = prior.PriorQNet(TINY, 0.0)
+    state = prior.flat_start(dqn.init_dqn_state(net, dqn.DQNConfig(margin_weight=0.0), (6, 6, 6), jax.random.key(2)))
+    batch = _batch(np.random.default_rng(3))
+    inputs = (batch.grid, batch.tokens, batch.mask)
+    teacher = np.asarray(net.apply(state.params, *inputs, method=prior.PriorQNet.prior_logits)).argmax(-1)
+    assert not (teacher == 7).any()
+
+    def with_q(best_value, relative, best=7):
+        params = jax.device_get(state.params)
+        last = max(k for k in params["params"]["q"] if k.startswith("Dense_"))
+        bias = np.zeros(48, np.float32)
+        bias[best] = best_value
+        params["params"]["q"][last]["bias"] = bias
+        choose = prior.make_tiebreak_values(net, 0.05, relative)
+        return np.asarray(choose(params, *inputs, batch.valid)).argmax(-1)
+
+    np.testing.assert_array_equal(with_q(0.03, relative=False), teacher)  # 0.03 below: a tie by 0.05
+    np.testing.assert_array_equal(with_q(0.03, relative=True), 7)  # but all of the best's value: no tie
+    np.testing.assert_array_equal(with_q(0.0, relative=True), teacher)  # an exact tie is the teacher's
+    learner = Learner(PlannerTrainConfig(teacher="mission", tiebreak_relative=True, tiebreak_budget=1e9,
+                                         env="BabyAI-GoToObj-v0", net=TINY))
+    assert isinstance(learner.q_values, EpisodeBudget) and learner.q_values.relative
 
 
 def test_an_annealed_tiebreak_stops_asking_the_teacher_when_its_delta_reaches_zero():
