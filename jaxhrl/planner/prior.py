@@ -152,7 +152,8 @@ def prior_term(net: PriorQNet, delta: float | None = None, relative: bool = Fals
     metrics: the prior's loss and accuracy on the labelled states, ``prior_agreement``, and with
     ``delta`` (tiebreak) ``prior_near``: the share of the batch's states where the prior's choice
     is within ``delta`` of the best Q-value, i.e. where the teacher still decides (at --filter-delta,
-    also while --bonus-anneal-frames shrinks the acting delta)."""
+    also while --bonus-anneal-frames shrinks the acting delta), and ``q_best``, ``prior_near_q_best``:
+    the mean best Q-value over the batch and over those states."""
 
     def term(params, batch, label, has_label, q):
         logits = net.apply(params, batch.grid, batch.tokens, batch.mask, method=PriorQNet.prior_logits)
@@ -165,6 +166,11 @@ def prior_term(net: PriorQNet, delta: float | None = None, relative: bool = Fals
         metrics = {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}
         if delta is not None:
             metrics["prior_near"] = near.mean()
+            # Where the teacher decides: the best Q-value of those states against the batch's
+            # (a teacher deciding the ties of states the DQN rates near 0 is not being priced).
+            best = q.max(-1)
+            metrics["q_best"] = best.mean()
+            metrics["prior_near_q_best"] = (near * best).sum() / jnp.maximum(near.sum(), 1)
         return loss, metrics
 
     return term
