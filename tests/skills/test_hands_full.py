@@ -51,6 +51,6 @@ def test_a_skill_with_full_hands_puts_the_object_down_out_of_the_way_first(skill
         obs = step.obs
         if ended.all():
             break
-    assert success.sum() >= EPISODES - 2, success  # measured 0.97 (pickup) and 0.94 (unlock) over 32
+    assert success.sum() >= EPISODES - 2, success  # 8 of 8 for both shipped skills when written
     assert dropped[success].all()  # every success put the ball down first: none was done holding it
     assert not in_the_way.any()  # and never beside a door, where it would block the doorway
