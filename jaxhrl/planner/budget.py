@@ -32,7 +32,7 @@ import numpy as np
 
 from jaxhrl.planner.dqn import masked
 from jaxhrl.planner.evaluation import decision_inputs, decision_rows
-from jaxhrl.planner.prior import PriorQNet, make_tiebreak_values, prior_choice
+from jaxhrl.planner.prior import PriorQNet, allowed_gap, make_tiebreak_values, prior_choice
 
 
 class EpisodeBudget:
@@ -69,8 +69,7 @@ class EpisodeBudget:
         best, best_q, teacher, gap = (np.asarray(x)[:n] for x in self._parts(params, grid, tokens, mask, valid))
         left = self._left(runner, idx)
         delta = float(self.delta())
-        allowed = delta * np.maximum(best_q, 0.0) if self.relative else delta
-        follow = (gap <= np.minimum(allowed, left)) & (delta > 0)
+        follow = (gap <= np.minimum(allowed_gap(best_q, delta, self.relative), left)) & (delta > 0)
         spend = np.where(follow, np.maximum(gap, 0.0), 0.0)
         self._budgets[runner][1][idx] = left - spend
         self.decisions += n

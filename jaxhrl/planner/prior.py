@@ -136,8 +136,9 @@ def allowed_gap(best, delta, relative: bool):
     positive: only exact ties). Relative, the rule does not depend on the scale of the
     rewards, and where the DQN expects little (a state it has not yet learnt to get out of, whose
     choices are all near 0) the teacher decides no tie that the DQN's own noise makes: there
-    pure DQN's greedy choice, tried and priced down in turn, is what explores."""
-    return delta * jnp.maximum(best, 0.0) if relative else delta
+    pure DQN's greedy choice, tried and priced down in turn, is what explores. Arithmetic only,
+    so that it serves numpy arrays on the host (`budget`) as it does traced ones."""
+    return delta * best * (best > 0) if relative else delta
 
 
 def teacher_near_best(q, logits, valid, delta: float, relative: bool = False):
