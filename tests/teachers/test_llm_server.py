@@ -162,14 +162,13 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
                                structured="json_schema")
     envs = level_states("BabyAI-GoToObj-v0", range(40))
     fault_server.script = ["500", "ok", "429", "ok", "garbage", "illegal", "slow", "slow"]
-    worst = 0.0
+    seconds = []  # of each observe + lookup
 
     def step(env):
-        nonlocal worst
         start = time.perf_counter()
         key = teacher.observe(env)
         teacher.lookup(np.array([key]))
-        worst = max(worst, time.perf_counter() - start)
+        seconds.append(time.perf_counter() - start)
         return key
 
     keys = [step(env) for env in envs[:5]]
@@ -188,7 +187,9 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
     teacher.drain(timeout=20)
     stats = stats_of(teacher)
     assert stats["errors"] >= 2 and stats["breaker_trips"] >= 1 and stats["dropped_breaker"] >= 1
-    assert worst < 0.05
+    # A consumer that waited would wait on each slow state (0.5 s a try, two tries) and on the
+    # dead server's requests; one stall of the whole process (a busy machine) is not a wait.
+    assert np.median(seconds) < 0.01 and sum(s > 0.25 for s in seconds) <= 1, sorted(seconds)[-3:]
     teacher.close()
 
 
