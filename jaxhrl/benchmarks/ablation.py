@@ -38,7 +38,7 @@ class AblationConfig:
     teachers: tuple[str, ...] = ("none", "llm", "bot")
     """Arms: none, llm, bot, mission, or bot@P (the bot oracle right with probability P in [0, 1]),
     each optionally +ADVICE (direct, q-filter, select, prior, prior-select, tiebreak, tiebreak-select: train/planner.py
-    --advice; without it the program's default, tiebreak)."""
+    --advice; without it the program's default, tiebreak-select)."""
     seeds: tuple[int, ...] = (1, 2, 3)
     frames: int = 1_000_000
     """Frame budget of every run."""

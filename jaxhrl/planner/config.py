@@ -81,7 +81,7 @@ class PlannerTrainConfig:
     learns to predict the teacher's labels (`planner/advice.py`), so the teacher steers which
     choices get tried without entering the Q-values; with --bonus 0 --dqn.margin-weight 0 it
     does nothing else. 0: no advisor. Needs a teacher."""
-    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak", "tiebreak-select"] = "tiebreak"
+    advice: Literal["direct", "q-filter", "select", "prior", "prior-select", "tiebreak", "tiebreak-select"] = "tiebreak-select"
     """How the labels reach the DQN (with --teacher none the default is pure DQN; the other modes
     need a teacher).
     direct (the paper's): the bonus and the margin loss on every labelled transition, which lock
@@ -99,11 +99,13 @@ class PlannerTrainConfig:
     Q-values learn by TD on the environment's reward alone without it (pure DQN's), and the
     planner, in training and evaluation, takes the prior's choice wherever its Q-value is within
     --filter-delta of the best, else the best: the teacher breaks the near ties, the returns veto
-    it where they show it wrong (the default: no lock-in on a teacher wrong the same way in every
-    state; results and limits in docs/results.md). tiebreak-select: the networks of tiebreak, and
-    each episode played either by the tiebreak rule or by the Q-values' own greedy choice,
-    whichever's recent episodes earned the higher return, evaluation too (as with select): a
-    teacher whose tie-breaking costs return stops being heard (`planner/heads.py`)."""
+    it where they show it wrong (no lock-in on a teacher wrong the same way in every state).
+    tiebreak-select (the default): the networks of tiebreak, and each episode played either by
+    the tiebreak rule or by the Q-values' own greedy choice, whichever's recent episodes earned
+    the higher return (each at least a fifth of the episodes), evaluation too (as with select):
+    a teacher whose tie-breaking costs return stops being heard, and the Q-values explore the
+    states whose ties a teacher would otherwise decide (`planner/heads.py`; results and limits
+    in docs/results.md)."""
     prior_weight: float = 0.5
     """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
     (returns are at most 1)."""
@@ -144,8 +146,9 @@ class PlannerTrainConfig:
 
     def __post_init__(self):
         # With no teacher the default advice has nothing to hear: pure DQN, whose Q-values alone
-        # act (the tiebreak's untrained prior would otherwise break their near ties).
-        if self.teacher == "none" and self.advice == "tiebreak":
+        # act (the tiebreak's untrained prior would otherwise break their near ties). Plain
+        # tiebreak, the default before tiebreak-select, likewise, so old commands mean the same.
+        if self.teacher == "none" and self.advice in TIEBREAK_ADVICE:
             object.__setattr__(self, "advice", "direct")
 
 

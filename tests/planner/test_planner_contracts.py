@@ -88,12 +88,13 @@ def test_a_run_saved_before_the_new_options_loads_as_it_ran(tmp_path):
     assert old.dqn.lr == PlannerTrainConfig().dqn.lr  # every other key as saved
 
 
-def test_a_teacher_is_heard_by_tiebreak_by_default_and_no_teacher_means_pure_dqn():
+def test_a_teacher_is_heard_by_tiebreak_select_by_default_and_no_teacher_means_pure_dqn():
     import dataclasses
 
     from jaxhrl.planner.config import PlannerTrainConfig
 
-    assert PlannerTrainConfig().advice == "tiebreak"
+    assert PlannerTrainConfig().advice == "tiebreak-select"
+    assert PlannerTrainConfig(teacher="none", advice="tiebreak").advice == "direct"  # the default before
     assert PlannerTrainConfig(teacher="none").advice == "direct"  # no prior: the Q-values alone act
     assert dataclasses.replace(PlannerTrainConfig(), teacher="none").advice == "direct"
     assert PlannerTrainConfig(teacher="none", advice="q-filter").advice == "q-filter"  # refused by the program

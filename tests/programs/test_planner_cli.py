@@ -63,12 +63,12 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
 @pytest.mark.slow
 @pytest.mark.parametrize("advice,logged", [("prior", ["loss/prior_accuracy"]), ("prior-select", ["select/eval_head"]),
                                            ("select", ["select/eval_head"]),
-                                           # tiebreak itself is the default, which the runs above use
-                                           ("tiebreak-select", ["loss/prior_near", "loss/prior_near_q_best",
-                                                                "select/eval_head", "tiebreak/followed"])])
+                                           # tiebreak-select is the default, which the runs above use
+                                           ("tiebreak", ["loss/prior_near", "loss/prior_near_q_best",
+                                                         "tiebreak/followed"])])
 def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
     run_dir = tmp_path / "run"
-    budget = ["--tiebreak-budget", "0.05", "--tiebreak-relative"] if advice == "tiebreak-select" else []
+    budget = ["--tiebreak-budget", "0.05", "--tiebreak-relative"] if advice == "tiebreak" else []
     out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
               "--run-dir", str(run_dir), *budget)
     assert out.returncode == 0, out.stderr

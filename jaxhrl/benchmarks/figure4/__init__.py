@@ -5,7 +5,7 @@ taught by nobody (dqn), by the LLM (llm-dqn), by the mission's own goal in every
 (mission-dqn, --teacher mission: the embedded LLM's error at no LLM cost), by the BabyAI-bot
 oracle (bot-dqn, --teacher bot) and by the teacher dial (dial-dqn, --teacher bot --bot-accuracy
 0.6: the oracle's label with probability 0.6, otherwise a random legal choice), each taught the
-planner's default way (--advice tiebreak; the paper's bonus and margin loss with
+planner's default way (--advice tiebreak-select; the paper's bonus and margin loss with
 --planner-args="--advice direct"); and two planners that need no training and are
 only evaluated: the pure LLM planner (--planner llm) and the bot oracle (--planner bot). Every
 method runs on every level through the same command line; nothing is specific to a level.
