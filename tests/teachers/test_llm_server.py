@@ -187,8 +187,8 @@ def test_consumer_keeps_running_through_every_fault(fault_server, tmp_path):
     teacher.drain(timeout=20)
     stats = stats_of(teacher)
     assert stats["errors"] >= 2 and stats["breaker_trips"] >= 1 and stats["dropped_breaker"] >= 1
-    # A consumer that waited would wait on each slow state (0.5 s a try, two tries) and on the
-    # dead server's requests; one stall of the whole process (a busy machine) is not a wait.
+    # A consumer that waited would wait at least 0.5 s on each of the slow states' two tries;
+    # one stall of the whole process (a busy machine) is not a wait.
     assert np.median(seconds) < 0.01 and sum(s > 0.25 for s in seconds) <= 1, sorted(seconds)[-3:]
     teacher.close()
 
