@@ -96,6 +96,25 @@ def prior_loss(logits, valid, label, has_label):
     return (usable * per_state).sum() / count, (usable * right).sum() / count
 
 
+def prior_rows(batch_size: int) -> int:
+    """How many of a batch's states the prior runs on in a gradient step: a quarter of it."""
+    return max(1, batch_size // 4)
+
+
+def labelled_loss(logits_of, valid, label, has_label):
+    """`prior_loss` over a batch's labelled states, with the prior run on `prior_rows` of them:
+    ``logits_of(rows)`` gives its logits of the batch's ``rows``. The teachers here label a tenth
+    to a fifth of the sampled states (3 to 6 of 32), and the loss of the others is 0, so a forward
+    and backward pass over the whole batch (half of a tiebreak gradient step's time) is spent on
+    zeros. The rows: the labelled ones in batch order, then unlabelled ones as padding (loss 0):
+    the same loss and gradient as over the whole batch (summed in another order) while a batch
+    holds at most that many labels; beyond, its first ones (a uniform sample of its labelled
+    states; with the oracle's or the mission's fifth, one step in six to ten, dropping 3-5 % of
+    the labelled samples)."""
+    rows = jnp.argsort(~has_label, stable=True)[:prior_rows(len(label))]
+    return prior_loss(logits_of(rows), valid[rows], label[rows], has_label[rows])
+
+
 def make_imitation_values(net: PriorQNet):
     """Jitted ``values(params, grid, tokens, mask, valid) -> [B, 48]``: the prior's logits with
     invalid choices masked, so that its argmax is the teacher's choice as the prior has learnt
@@ -151,17 +170,24 @@ def teacher_near_best(q, logits, valid, delta: float, relative: bool = False):
 def prior_term(net: PriorQNet, delta: float | None = None, relative: bool = False):
     """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q) -> (loss, metrics)``;
     metrics: the prior's loss and accuracy on the labelled states, ``prior_agreement``, and with
-    ``delta`` (tiebreak) ``prior_near``: the share of the batch's states where the prior's choice
-    is within ``delta`` of the best Q-value, i.e. where the teacher still decides (at --filter-delta,
+    ``delta`` (tiebreak) ``prior_near``: the share of the states where the prior's choice is
+    within ``delta`` of the best Q-value, i.e. where the teacher still decides (at --filter-delta,
     also while --bonus-anneal-frames shrinks the acting delta), and ``q_best``, ``prior_near_q_best``:
-    the mean best Q-value over the batch and over those states."""
+    the mean best Q-value over the states and over those of them; the last three read on the
+    batch's first quarter."""
+
+    def logits_of(params, batch, rows):
+        return net.apply(params, batch.grid[rows], batch.tokens[rows], batch.mask[rows], method=PriorQNet.prior_logits)
 
     def term(params, batch, label, has_label, q):
-        logits = net.apply(params, batch.grid, batch.tokens, batch.mask, method=PriorQNet.prior_logits)
-        loss, accuracy = prior_loss(logits, batch.valid, label, has_label)
-        # How much the teacher still decides: the share of the batch's states whose acting choice
-        # (the sum's greedy one) is the prior's own.
-        q = masked(q, batch.valid)
+        loss, accuracy = labelled_loss(lambda rows: logits_of(params, batch, rows), batch.valid, label, has_label)
+        # How much the teacher still decides: the share of the states whose acting choice (the
+        # sum's greedy one) is the prior's own, read on the batch's first quarter (a uniform
+        # sample of the replay; the figures are means over a log interval's hundreds of steps).
+        rows = jnp.arange(prior_rows(len(label)))
+        logits = jax.lax.stop_gradient(logits_of(params, batch, rows))
+        batch = batch._replace(valid=batch.valid[rows])
+        q = masked(q[rows], batch.valid)
         teacher, near = teacher_near_best(q, logits, batch.valid, 0.0 if delta is None else delta, relative)
         same = jnp.argmax(q, -1) == teacher
         metrics = {"prior_loss": loss, "prior_accuracy": accuracy, "prior_agreement": same.mean()}

@@ -58,6 +58,31 @@ def test_the_prior_loss_counts_valid_labelled_states_only_and_sums_over_valid_ch
     assert float(accuracy) == 1.0  # a tie goes to the first valid choice, the label
 
 
+def test_the_prior_runs_on_the_labelled_states_alone_with_the_whole_batchs_loss_and_gradient():
+    net, state = _fresh()
+    batch = _batch(np.random.default_rng(3), b=16)
+    label = np.arange(16, dtype=np.int32) % 7
+
+    def loss(params, has, labelled_only, rows=np.arange(16)):
+        logits_of = lambda r: net.apply(params, batch.grid[r], batch.tokens[r], batch.mask[r],  # noqa: E731
+                                        method=prior.PriorQNet.prior_logits)
+        if labelled_only:
+            return prior.labelled_loss(logits_of, batch.valid, label, has)[0]
+        return prior.prior_loss(logits_of(rows), batch.valid[rows], label[rows], has[rows])[0]
+
+    few = np.zeros(16, bool)
+    few[[2, 9, 13]] = True  # three labels: a quarter of the batch (four rows) holds them
+    grad = jax.value_and_grad(loss)
+    (whole, g_whole), (alone, g_alone) = grad(state.params, few, False), grad(state.params, few, True)
+    np.testing.assert_allclose(float(alone), float(whole), rtol=1e-6)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-7), g_alone, g_whole)
+    # More labels than a quarter of the batch: its first ones in batch order
+    many = np.ones(16, bool)
+    many[[0, 5]] = False
+    np.testing.assert_allclose(float(loss(state.params, many, True)),
+                               float(loss(state.params, many, False, np.array([1, 2, 3, 4]))), rtol=1e-6)
+
+
 def test_the_prior_learns_a_teacher_that_names_one_choice_and_the_sum_then_prefers_it():
     net, state = _fresh(weight=1.0)
     batch = _batch(np.random.default_rng(2))
