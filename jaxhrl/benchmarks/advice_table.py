@@ -31,6 +31,7 @@ import numpy as np
 
 from jaxhrl.benchmarks.statistics import BOOTSTRAP_SEED, bootstrap_ci95
 from jaxhrl.runs import cli
+from jaxhrl.runs import grid as experiments
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,13 +47,10 @@ class Args:
 
 
 def success_curve(run_dir: pathlib.Path) -> dict[int, float]:
-    """{frames: held-out success} of a run folder's evaluations."""
-    curve = {}
-    with open(run_dir / "metrics.jsonl") as f:
-        for line in f:
-            row = json.loads(line)
-            if "eval/success_rate" in row:
-                curve[row["frames"]] = row["eval/success_rate"]
+    """{frames: held-out success} of a run folder's evaluations; ValueError if it has none."""
+    curve = {ln["frames"]: ln["eval/success_rate"] for ln in experiments.metrics(run_dir) if "eval/success_rate" in ln}
+    if not curve:
+        raise ValueError(f"{str(run_dir)!r} holds no evaluation")
     return curve
 
 
@@ -80,8 +78,9 @@ def repeat_worst_gaps(values: np.ndarray, draws: int, seeds: int | None = None,
     return (one - other).min(1)
 
 
-def table(spec: dict, root: pathlib.Path, from_frames: int, draws: int) -> tuple[list[str], list[dict]]:
-    """(the markdown lines, one dict of figures per row); each row's ``repeat_share``: how often
+def table(spec: dict, root: pathlib.Path, from_frames: int, draws: int):
+    """(the markdown lines, one dict of figures per row, the baseline's (frames, [seeds, frames]
+    successes)); each row's ``repeat_share``: how often
     the baseline run again with the row's seed count, over the row's evaluations, shows a worst
     gap at or below the row's (`repeat_worst_gaps`; None for the baseline or a one-seed baseline)."""
     columns, rows = spec["columns"], spec["rows"]
@@ -113,7 +112,7 @@ def table(spec: dict, root: pathlib.Path, from_frames: int, draws: int) -> tuple
                         "last_frames": frames[-1], "final": float(final.mean()),
                         "final_ci95": None if ci is None else [float(ci[0]), float(ci[1])],
                         "worst_gap": gap, "repeat_share": share, "at": {str(c): float(at[c]) for c in columns if c in at}})
-    return lines, figures
+    return lines, figures, (base_frames, base_values)
 
 
 def _frames_name(frames: int) -> str:
@@ -127,8 +126,7 @@ def main(argv=None) -> dict:
     try:
         spec = json.loads(pathlib.Path(args.rows).read_text())
         root = pathlib.Path(args.rows).parent
-        lines, figures = table(spec, root, args.from_frames, args.draws)
-        frames, values = seeds_curve([success_curve(root / r) for r in spec["rows"][0]["runs"]])
+        lines, figures, (frames, values) = table(spec, root, args.from_frames, args.draws)
     except (OSError, ValueError, KeyError, TypeError, IndexError) as err:
         cli.fail(f"cannot make the table from {str(args.rows)!r}: {type(err).__name__}: {err}")
     print("\n".join(lines))
