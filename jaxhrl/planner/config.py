@@ -25,7 +25,7 @@ class PlannerTrainConfig:
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
                                   "skill_temperature": 1.0, "advice": "direct",
                                   "tiebreak_budget": 0.0, "dqn.clip_each_network": False,
-                                  "tiebreak_relative": False, "prior_sample": "batch"}
+                                  "tiebreak_relative": False}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
@@ -118,12 +118,6 @@ class PlannerTrainConfig:
     prior's choice is taken where its Q-value is at least (1 - delta) times the best (where the
     best is not positive, only on an exact tie), so the teacher decides no tie among choices the
     DQN rates all near 0 (`prior.allowed_gap`)."""
-    prior_sample: Literal["batch", "labelled"] = "batch"
-    """--advice prior, prior-select, tiebreak, tiebreak-select: the states the prior learns from
-    at a gradient step. batch: the labelled ones of the TD batch (the teachers label a tenth to a
-    fifth of the sampled states, so 3 to 6 of 32); labelled: a quarter of a batch of labelled
-    states drawn from the whole replay (uniformly among its labelled transitions), so the prior
-    learns from more labels in the same steps, at the same cost per step (`replay.sample_labelled`)."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the

@@ -139,12 +139,11 @@ def margin_loss(q, valid, label, has_label, margin: float):
 
 
 def make_dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
-    """Jitted ``update(state, batch, label, has_label, lam, literal, margin_scale=1, labelled=None) ->
-    (state, metrics)``; ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing
-    it does not recompile). ``extra_loss(params, batch, label, has_label, q, labelled) -> (loss,
-    metrics)``: a term added to the loss (``q``: the batch's Q-values, already computed, so the term
-    need not run the network again) (the Q-prior's, `prior`); ``labelled``: None, or (batch, label,
-    has label) of states drawn for that term alone (`replay.sample_labelled`)."""
+    """Jitted ``update(state, batch, label, has_label, lam, literal, margin_scale=1) -> (state, metrics)``;
+    ``margin_scale`` multiplies ``margin_weight`` (a traced scalar, so annealing it does not recompile).
+    ``extra_loss(params, batch, label, has_label, q) -> (loss, metrics)``: a term added to the loss
+    (``q``: the batch's Q-values, already computed, so the term need not run the network again)
+    (the Q-prior's, `prior`)."""
     return jax.jit(dqn_update(net, cfg, extra_loss), donate_argnums=0)
 
 
@@ -152,7 +151,7 @@ def dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
     """`make_dqn_update`'s function before jitting (for updates that combine several)."""
     matches = jnp.asarray(match_matrix())
 
-    def update(state: DQNState, batch: Batch, label, has_label, lam, literal, margin_scale=1.0, labelled=None):
+    def update(state: DQNState, batch: Batch, label, has_label, lam, literal, margin_scale=1.0):
         q_next_target = net.apply(state.target_params, batch.next_grid, batch.tokens, batch.mask)
         if cfg.double_q:
             q_next_online = net.apply(state.params, batch.next_grid, batch.tokens, batch.mask)
@@ -175,7 +174,7 @@ def dqn_update(net: PlannerNet, cfg: DQNConfig, extra_loss=None):
                 loss = loss + cfg.margin_weight * margin_scale * margin
                 metrics.update(loss=loss, margin_loss=margin)
             if extra_loss is not None:
-                extra, extra_metrics = extra_loss(params, batch, label, has_label, jax.lax.stop_gradient(q), labelled)
+                extra, extra_metrics = extra_loss(params, batch, label, has_label, jax.lax.stop_gradient(q))
                 loss = loss + extra
                 metrics.update(extra_metrics, loss=loss)
             return loss, metrics

@@ -99,14 +99,13 @@ class Learner:
             self.critic, = extras
 
     def apply(self, work) -> list[dict]:
-        """The gradient steps of ``work`` [(batch, label, has, oracle, lam, margin_scale, labelled)],
-        in order (runs in the update worker thread); ``labelled``: the prior's own states
-        (--prior-sample labelled), else None."""
+        """The gradient steps of ``work`` [(batch, label, has, oracle, lam, margin_scale)], in order
+        (runs in the update worker thread)."""
         metrics = []
         literal = self.cfg.literal_bonus
-        for batch, label, has, oracle, lam, margin, labelled in work:
+        for batch, label, has, oracle, lam, margin in work:
             if self.critic is None:
-                self.state, m = self._update(self.state, batch, label, has, lam, literal, margin, labelled)
+                self.state, m = self._update(self.state, batch, label, has, lam, literal, margin)
             else:
                 self.state, self.critic, m = self._update(self.state, self.critic, batch, label, has, lam, literal,
                                                           margin, oracle)

@@ -168,10 +168,8 @@ def teacher_near_best(q, logits, valid, delta: float, relative: bool = False):
 
 
 def prior_term(net: PriorQNet, delta: float | None = None, relative: bool = False):
-    """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q, labelled) -> (loss,
-    metrics)``, the prior's loss on the batch's labelled states (`labelled_loss`), or on
-    ``labelled`` (states drawn for it, `replay.sample_labelled`) where given;
-    metrics: the prior's loss and accuracy on those states, ``prior_agreement``, and with
+    """The extra loss of `dqn.dqn_update`: ``(params, batch, label, has_label, q) -> (loss, metrics)``;
+    metrics: the prior's loss and accuracy on the labelled states, ``prior_agreement``, and with
     ``delta`` (tiebreak) ``prior_near``: the share of the states where the prior's choice is
     within ``delta`` of the best Q-value, i.e. where the teacher still decides (at --filter-delta,
     also while --bonus-anneal-frames shrinks the acting delta), and ``q_best``, ``prior_near_q_best``:
@@ -181,13 +179,8 @@ def prior_term(net: PriorQNet, delta: float | None = None, relative: bool = Fals
     def logits_of(params, batch, rows):
         return net.apply(params, batch.grid[rows], batch.tokens[rows], batch.mask[rows], method=PriorQNet.prior_logits)
 
-    def term(params, batch, label, has_label, q, labelled=None):
-        if labelled is None:  # the TD batch's labelled states
-            loss, accuracy = labelled_loss(lambda rows: logits_of(params, batch, rows), batch.valid, label, has_label)
-        else:  # states drawn for the prior (--prior-sample labelled), labelled first
-            states, states_label, states_has = labelled
-            rows = jnp.arange(len(states_label))
-            loss, accuracy = prior_loss(logits_of(params, states, rows), states.valid, states_label, states_has)
+    def term(params, batch, label, has_label, q):
+        loss, accuracy = labelled_loss(lambda rows: logits_of(params, batch, rows), batch.valid, label, has_label)
         # How much the teacher still decides: the share of the states whose acting choice (the
         # sum's greedy one) is the prior's own, read on the batch's first quarter (a uniform
         # sample of the replay; the figures are means over a log interval's hundreds of steps).

@@ -79,24 +79,12 @@ class ReplayBuffer:
     def sample(self, rng: np.random.Generator, batch_size: int) -> tuple[Batch, np.ndarray]:
         """A uniform batch (mission tokens trimmed to a bucketed length) and its teacher keys."""
         idx = rng.integers(0, self.size, batch_size)
-        return self._batch(idx), self.data["key"][idx]
-
-    def sample_labelled(self, rng: np.random.Generator, n: int, lookup, candidates: int) -> tuple[Batch, np.ndarray, np.ndarray]:
-        """``n`` transitions drawn uniformly among the labelled ones (``lookup(keys) -> (label,
-        has label)``, `Teacher.lookup`): the labelled among ``candidates`` uniform draws, in draw
-        order, padded with unlabelled draws (has label False) where fewer than ``n`` are. Returns
-        (batch, label, has label)."""
-        idx = rng.integers(0, self.size, candidates)
-        label, has = lookup(self.data["key"][idx])
-        rows = np.argsort(~has, kind="stable")[:n]
-        return self._batch(idx[rows]), label[rows], has[rows]
-
-    def _batch(self, idx: np.ndarray) -> Batch:
         d = self.data
         length = vocab.bucket_length(int(d["mask"][idx].sum(-1).max(initial=1)))
-        return Batch(d["grid"][idx], d["tokens"][idx, :length], d["mask"][idx, :length], d["valid"][idx],
-                     d["action"][idx], d["reward"][idx], d["discount"][idx], d["next_grid"][idx],
-                     d["next_valid"][idx])
+        batch = Batch(d["grid"][idx], d["tokens"][idx, :length], d["mask"][idx, :length], d["valid"][idx],
+                      d["action"][idx], d["reward"][idx], d["discount"][idx], d["next_grid"][idx],
+                      d["next_valid"][idx])
+        return batch, d["key"][idx]
 
     def save(self, path) -> None:
         """Write the filled part, compressed (grids are mostly walls); the run scaffold writes it

@@ -21,7 +21,7 @@ import numpy as np
 from jaxhrl.env import envs, grammar
 from jaxhrl.env.vecenv import VecEnv
 from jaxhrl.planner import dqn, prior, qfilter
-from jaxhrl.planner.config import PRIOR_ADVICE, SELECT_ADVICE, TIEBREAK_ADVICE, PlannerTrainConfig
+from jaxhrl.planner.config import SELECT_ADVICE, TIEBREAK_ADVICE, PlannerTrainConfig
 from jaxhrl.planner.evaluation import decision_inputs, decision_rows, evaluate_planner, greedy_choices, greedy_dqn
 from jaxhrl.planner.heads import HeadSelector
 from jaxhrl.planner.learner import Learner, grid_shape, planner_net, tiebreak_rule
@@ -34,11 +34,6 @@ from jaxhrl.runs.checkpoint import Checkpointer
 from jaxhrl.runs.scaffold import Run
 from jaxhrl.skills.frozen import SKILL_OF_CHOICE, load_skills
 from jaxhrl.teachers.factory import make_teacher
-
-# --prior-sample labelled: the prior's states are the labelled ones among this many batches' worth
-# of uniform draws (a tenth of the replay labelled gives about 13 for the 8 it takes).
-PRIOR_CANDIDATES = 4
-
 
 def train(cfg: PlannerTrainConfig) -> dict:
     """Train until ``cfg.frames``; returns the last metrics line."""
@@ -91,7 +86,6 @@ def train(cfg: PlannerTrainConfig) -> dict:
     # parameters that are exactly one frame behind the transitions (DQN is off-policy anyway).
     worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dqn-update")
     work, credit = [], 0.0
-    own_prior_states = cfg.prior_sample == "labelled" and cfg.advice in PRIOR_ADVICE
     _compile_batch_sizes(runner, learner.heads(), cfg.mask_absent)
     try:
         while frames < cfg.frames:
@@ -140,12 +134,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
                     scales = bonus_scale(cfg, frames), margin_scale(cfg, frames)
                     with clock.part("teacher"):
                         labels = teaching.labels(keys)
-                        labelled = None
-                        if own_prior_states:
-                            labelled = replay.sample_labelled(rng, prior.prior_rows(cfg.dqn.batch_size),
-                                                              teaching.teacher.lookup,
-                                                              PRIOR_CANDIDATES * cfg.dqn.batch_size)
-                    work.append((batch, *labels, *scales, labelled))
+                    work.append((batch, *labels, *scales))
                     grad_steps += 1
             if frames < next_log and frames < cfg.frames:
                 continue

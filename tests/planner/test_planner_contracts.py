@@ -40,26 +40,6 @@ def test_replay_batches_have_the_dqn_batch_shapes_and_dtypes():
     assert batch.tokens.shape[1] < 64  # trimmed to a bucketed mission length
 
 
-def test_labelled_samples_are_the_labelled_draws_in_order_padded_with_unlabelled_ones():
-    replay = _filled_replay(np.random.default_rng(0))  # keys 0..9, one per row
-    labelled_keys = {2: 7, 5: 1}  # key -> label
-
-    def lookup(keys):
-        label = np.array([labelled_keys.get(int(k), -1) for k in keys], np.int32)
-        return label, label >= 0
-
-    rng = np.random.default_rng(3)
-    draws = np.random.default_rng(3).integers(0, replay.size, 40)
-    batch, label, has = replay.sample_labelled(rng, 8, lookup, 40)
-    expected = [k for k in draws if k in labelled_keys]
-    expected += [k for k in draws if k not in labelled_keys][: 8 - len(expected)]
-    np.testing.assert_array_equal(batch.action, np.array(expected) % 48)  # row k holds choice k % 48
-    np.testing.assert_array_equal(has, [k in labelled_keys for k in expected])
-    np.testing.assert_array_equal(label[has], [labelled_keys[k] for k in expected if k in labelled_keys])
-    assert 0 < has.sum() < 8  # both kinds occur in this draw
-    chex.assert_shape([batch.grid, batch.valid], [(8, *GRID), (8, grammar.NUM_CHOICES)])
-
-
 def test_dqn_update_keeps_the_state_tree_and_gives_scalar_metrics():
     rng = np.random.default_rng(1)
     net, cfg = PlannerNet(NET), dqn.DQNConfig()

@@ -83,24 +83,6 @@ def test_the_prior_runs_on_the_labelled_states_alone_with_the_whole_batchs_loss_
                                float(loss(state.params, many, False, np.array([1, 2, 3, 4]))), rtol=1e-6)
 
 
-def test_states_drawn_for_the_prior_replace_the_batchs_in_its_loss_and_leave_the_td_loss_alone():
-    net, _ = _fresh()
-    batch, other = _batch(np.random.default_rng(6)), _batch(np.random.default_rng(7))
-    cfg = dqn.DQNConfig(margin_weight=0.0)
-    update = dqn.make_dqn_update(net, cfg, prior.prior_term(net, 0.05))
-    label, none = np.full(8, 3, np.int32), np.zeros(8, bool)
-    other_label, other_has = np.arange(8, dtype=np.int32), np.arange(8) < 6
-    _, drawn = update(_fresh()[1], batch, label, none, 0.0, False, 0.0, (other, other_label, other_has))
-    _, unlabelled = update(_fresh()[1], batch, label, none, 0.0, False, 0.0)
-    logits = net.apply(_fresh()[1].params, other.grid, other.tokens, other.mask, method=prior.PriorQNet.prior_logits)
-    own = prior.prior_loss(logits, other.valid, other_label, other_has)  # all eight drawn states
-    for value, expected in zip((drawn["prior_loss"], drawn["prior_accuracy"]), own):
-        np.testing.assert_allclose(float(value), float(expected), rtol=1e-6)
-    assert float(unlabelled["prior_loss"]) == 0.0 < float(drawn["prior_loss"])
-    for key in ("target", "q_taken", "prior_near"):  # the TD batch's figures: unchanged
-        np.testing.assert_allclose(float(drawn[key]), float(unlabelled[key]), rtol=1e-6)
-
-
 def test_the_prior_learns_a_teacher_that_names_one_choice_and_the_sum_then_prefers_it():
     net, state = _fresh(weight=1.0)
     batch = _batch(np.random.default_rng(2))

@@ -68,11 +68,9 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
                                                          "tiebreak/followed"])])
 def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
     run_dir = tmp_path / "run"
-    # Options of the prior's modes, each tried once (with the prior: states drawn for it alone)
-    extra = {"tiebreak": ["--tiebreak-budget", "0.05", "--tiebreak-relative"],
-             "prior": ["--prior-sample", "labelled"]}.get(advice, [])
+    budget = ["--tiebreak-budget", "0.05", "--tiebreak-relative"] if advice == "tiebreak" else []
     out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
-              "--run-dir", str(run_dir), *extra)
+              "--run-dir", str(run_dir), *budget)
     assert out.returncode == 0, out.stderr
     line = lines_of(run_dir)[-1]
     taught_directly = advice in ("direct", "q-filter", "select")
@@ -116,7 +114,6 @@ BAD = [
     (["--llm.backend", "openai"], "base-url"),
     (["--llm.model-path", "/nonexistent.gguf"], "model-path"),
     (["--teacher", "none", "--advice", "q-filter"], "needs a teacher"),
-    (["--teacher", "none", "--prior-sample", "labelled"], "needs a prior"),
     (["--teacher", "mission", "--advice", "trust"], "trust"),
     (["--teacher", "mission", "--advice", "q-filter", "--filter-delta", "-0.1"], "filter"),
 ]
