@@ -25,7 +25,7 @@ class PlannerTrainConfig:
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
                                   "skill_temperature": 1.0, "advice": "direct",
                                   "tiebreak_budget": 0.0, "dqn.clip_each_network": False,
-                                  "tiebreak_relative": False}
+                                  "tiebreak_relative": False, "select_imitation": False}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
@@ -118,6 +118,11 @@ class PlannerTrainConfig:
     prior's choice is taken where its Q-value is at least (1 - delta) times the best (where the
     best is not positive, only on an exact tie), so the teacher decides no tie among choices the
     DQN rates all near 0 (`prior.allowed_gap`)."""
+    select_imitation: bool = False
+    """--advice tiebreak-select: a third head competes with the two rules, the prior's own choice
+    (the teacher as the prior has learnt it), chosen for an episode by the same scores: a right
+    teacher then plays wherever its episodes earn the most, not only at the Q-values' near ties
+    (`planner/heads.py`)."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the

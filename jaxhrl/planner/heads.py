@@ -1,4 +1,4 @@
-"""Trust learned from outcomes: which of two Q functions acts, chosen by the outcomes each earns.
+"""Trust learned from outcomes: which of two (or three) Q functions acts, chosen by the outcomes each earns.
 
 With ``--advice select`` two networks learn from the same replay: the taught one (the teacher's
 bonus and margin loss, as with ``direct``) and a critic that never hears the teacher (`qfilter`'s,
@@ -20,6 +20,11 @@ each head's own last ``window``. Otherwise the head that plays less is judged by
 episodes, from when the Q-values were worse (and at the start by the first episodes, which all
 go to the taught head), and a head once behind rarely gets back.
 
+With ``--select-imitation`` (tiebreak-select) a third head competes: the prior's own choice,
+the teacher as the prior has learnt it. A right teacher then plays itself wherever its episodes
+earn the most (the tiebreak rule follows it only at near ties, so a right teacher's lead ends
+where the Q-values, still wrong, are sure), and a wrong one is outplayed as the other two are.
+
 The selector draws from a generator of its own, so choosing heads does not change the loop's
 other random draws; its windows and generator are saved with the run.
 """
@@ -30,19 +35,19 @@ from collections import deque
 
 import numpy as np
 
-HEADS = ("taught", "critic")
+HEADS = ("taught", "critic", "imitation")  # the names of the heads, in `Learner.heads` order
 
 
 class HeadSelector:
     def __init__(self, num_envs: int, seed: int, window: int = 100, min_share: float = 0.2,
-                 min_episodes: int = 20, aligned: bool = False):
+                 min_episodes: int = 20, aligned: bool = False, heads: int = 2):
         self.window, self.min_share, self.min_episodes = window, min_share, min_episodes
-        self.aligned = aligned
+        self.aligned, self.names = aligned, HEADS[:heads]
         self.rng = np.random.default_rng([seed, 4])
-        self.results = [deque(maxlen=window) for _ in HEADS]
-        self.recent = deque(maxlen=int(window / min_share))  # (head, score) of either's episodes, aligned
+        self.results = [deque(maxlen=window) for _ in self.names]
+        self.recent = deque(maxlen=int(window / min_share))  # (head, score) of every head's episodes, aligned
         self.head = np.zeros(num_envs, np.int64)
-        self.played = np.zeros(len(HEADS), np.int64)  # episodes started per head since the last log
+        self.played = np.zeros(heads, np.int64)  # episodes started per head since the last log
         for i in range(num_envs):
             self._start(i)
 
@@ -50,18 +55,17 @@ class HeadSelector:
         results = self._windows()
         if min(len(r) for r in results) < self.min_episodes:
             return 0
-        taught, critic = (np.mean(r) for r in results)
-        return int(critic > taught)
+        return int(np.argmax([np.mean(r) for r in results]))  # the first of equals: taught first
 
     def _windows(self) -> list:
         """Each head's scores that the comparison reads."""
         if not self.aligned:
             return self.results
-        return [[score for head, score in self.recent if head == h] for h in range(len(HEADS))]
+        return [[score for head, score in self.recent if head == h] for h in range(len(self.names))]
 
     def _start(self, i: int) -> None:
         explore = self.rng.random() < 2 * self.min_share
-        self.head[i] = self.rng.integers(len(HEADS)) if explore else self.best()
+        self.head[i] = self.rng.integers(len(self.names)) if explore else self.best()
         self.played[self.head[i]] += 1
 
     def episode_ended(self, i: int, score: float) -> None:
@@ -72,9 +76,10 @@ class HeadSelector:
         self._start(i)
 
     def pop_stats(self) -> dict:
-        out = {"select/critic_share": float(self.played[1] / max(1, self.played.sum())),
-               "select/eval_head": float(self.best())}
-        for name, results in zip(HEADS, self._windows()):
+        out = {f"select/{name}_share": float(self.played[h] / max(1, self.played.sum()))
+               for h, name in enumerate(self.names) if h}
+        out["select/eval_head"] = float(self.best())
+        for name, results in zip(self.names, self._windows()):
             out[f"select/{name}_success"] = float(np.mean(results)) if results else None
         self.played[:] = 0
         return out

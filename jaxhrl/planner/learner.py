@@ -72,13 +72,17 @@ class Learner:
         """(Q function, parameters) of each network that may act, in `heads.HEADS` order: with
         --advice select the taught DQN and the critic; with prior-select the prior's own choice
         (the teacher as the prior has learnt it) and the sum; with tiebreak-select the tiebreak
-        rule and the same Q-values' own greedy choice; else the DQN alone."""
+        rule and the same Q-values' own greedy choice (with --select-imitation, and the prior's own
+        choice); else the DQN alone."""
         if self.cfg.advice == "select":
             return [(self.q_values, self.state.params), (self.q_values, self.critic.params)]
         if self.cfg.advice == "prior-select":
             return [(self.imitation_values, self.state.params), (self.q_values, self.state.params)]
         if self.cfg.advice == "tiebreak-select":
-            return [(self.q_values, self.state.params), (self.greedy_values, self.state.params)]
+            heads = [(self.q_values, self.state.params), (self.greedy_values, self.state.params)]
+            if self.cfg.select_imitation:  # the prior's own choice, the third head
+                heads.append((self.imitation_values, self.state.params))
+            return heads
         return [(self.q_values, self.state.params)]
 
     def to_save(self):

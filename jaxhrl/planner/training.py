@@ -70,8 +70,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
         budget.restore(runner, host.get("budget"))
     teaching = Teaching(make_teacher(cfg.teacher, cfg.llm, run_dir, bot_accuracy=cfg.bot_accuracy,
                                       seed=cfg.seed), cfg)
-    selector = (HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select")
-                if cfg.advice in SELECT_ADVICE else None)
+    selector = head_selector(cfg) if cfg.advice in SELECT_ADVICE else None
     # tiebreak-select's heads differ in how fast they succeed as much as in whether: scored by return
     score = "episode_return" if cfg.advice == "tiebreak-select" else "success"
     if selector is not None:
@@ -194,6 +193,12 @@ def _compile_batch_sizes(runner, heads, mask_absent) -> None:
                 greedy_choices(runner, values, params, mask_absent, np.arange(size))
 
 
+def head_selector(cfg: PlannerTrainConfig) -> HeadSelector:
+    """The head selector of the --advice modes that select (`heads`), as the run configures it."""
+    return HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select",
+                        heads=3 if cfg.select_imitation else 2)
+
+
 def _greedy(runner, idx, learner, selector, mask_absent):
     """(greedy choices, valid choices) of the envs ``idx``: the DQN's, or with a head selector
     each env's acting head's (`Learner.heads`)."""
@@ -255,7 +260,7 @@ def load_planner(run_dir):
         frames = checkpointer.restore_host(step).get("frames", cfg.frames)
         head = 0
         if cfg.advice in SELECT_ADVICE:
-            selector = HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select")
+            selector = head_selector(cfg)
             selector.restore(checkpointer.restore_host(step).get("heads"))
             head = selector.best()
         if cfg.advice == "select" and head == 1:  # the critic: the companion after the advisor, if any
@@ -266,6 +271,8 @@ def load_planner(run_dir):
         return cfg, params, prior.make_imitation_values(net)
     if cfg.advice == "tiebreak-select" and head == 1:
         return cfg, params, dqn.make_q_values(net)
+    if cfg.advice == "tiebreak-select" and head == 2:  # --select-imitation's: the prior's own choice
+        return cfg, params, prior.make_imitation_values(net)
     if cfg.advice in TIEBREAK_ADVICE:
         return cfg, params, tiebreak_rule(net, cfg, tiebreak_delta(cfg, frames))
     return cfg, params, dqn.make_q_values(net)

@@ -99,6 +99,21 @@ def test_the_network_with_more_recent_successes_plays_and_each_keeps_its_share()
     assert again.rng.random() == selector.rng.random()
 
 
+def test_a_third_head_plays_when_its_episodes_score_best_and_each_keeps_its_share():
+    selector = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=True, heads=3)
+    scores = (0.5, 0.6, 0.9)  # taught, critic, imitation
+    for _ in range(400):
+        for env in range(4):
+            selector.episode_ended(env, scores[selector.head[env]])
+    stats = selector.pop_stats()
+    assert selector.best() == 2 and stats["select/eval_head"] == 2.0
+    # best 60 % of the time, plus a third of the uniform 40 % each
+    assert 0.65 < stats["select/imitation_share"] < 0.8 and 0.08 < stats["select/critic_share"] < 0.2
+    assert [stats[f"select/{h}_success"] for h in ("taught", "critic", "imitation")] == pytest.approx(scores)
+    two = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5)
+    assert "select/imitation_share" not in two.pop_stats()
+
+
 def test_aligned_windows_judge_both_heads_by_the_same_stretch_of_training():
     def play(selector, phases):
         for episodes, score in phases:  # score(head) of every episode in the phase
