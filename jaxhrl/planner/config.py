@@ -121,8 +121,8 @@ class PlannerTrainConfig:
     select_imitation: bool = False
     """--advice tiebreak-select: a third head competes with the two rules, the prior's own choice
     (the teacher as the prior has learnt it), chosen for an episode by the same scores: a right
-    teacher then plays wherever its episodes earn the most, not only at the Q-values' near ties
-    (`planner/heads.py`)."""
+    teacher then plays wherever its episodes earn the most, not only at the Q-values' near ties;
+    a wrong one that earns enough holds the DQN at its own level (`planner/heads.py`)."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the

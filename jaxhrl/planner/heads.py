@@ -1,4 +1,4 @@
-"""Trust learned from outcomes: which of two (or three) Q functions acts, chosen by the outcomes each earns.
+"""Trust learned from outcomes: which of two (or three) Q functions acts, chosen by what each earns.
 
 With ``--advice select`` two networks learn from the same replay: the taught one (the teacher's
 bonus and margin loss, as with ``direct``) and a critic that never hears the teacher (`qfilter`'s,
@@ -23,7 +23,9 @@ go to the taught head), and a head once behind rarely gets back.
 With ``--select-imitation`` (tiebreak-select) a third head competes: the prior's own choice,
 the teacher as the prior has learnt it. A right teacher then plays itself wherever its episodes
 earn the most (the tiebreak rule follows it only at near ties, so a right teacher's lead ends
-where the Q-values, still wrong, are sure), and a wrong one is outplayed as the other two are.
+where the Q-values, still wrong, are sure); a wrong one plays until the Q-values' returns pass
+its own, which they learn from fewer episodes (the mission teacher holds the DQN at its level,
+docs/results.md), so it is not the default.
 
 The selector draws from a generator of its own, so choosing heads does not change the loop's
 other random draws; its windows and generator are saved with the run.
