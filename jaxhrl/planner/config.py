@@ -25,7 +25,8 @@ class PlannerTrainConfig:
     KEYS_ADDED: ClassVar[dict] = {"mask_achieved": False, "net.head": "flat", "dqn.margin_weight": 0.0,
                                   "skill_temperature": 1.0, "advice": "direct",
                                   "tiebreak_budget": 0.0, "dqn.clip_each_network": False,
-                                  "tiebreak_relative": False, "select_imitation": False}
+                                  "tiebreak_relative": False, "select_imitation": False,
+                                  "imitation_plays": True}
     # Options that no default and no result used, removed; runs saved with them still load.
     KEYS_REMOVED: ClassVar[dict] = {"label_lag_s": -1.0, "dqn.target_period": 0}
 
@@ -123,6 +124,11 @@ class PlannerTrainConfig:
     (the teacher as the prior has learnt it), chosen for an episode by the same scores: a right
     teacher then plays wherever its episodes earn the most, not only at the Q-values' near ties;
     a wrong one that earns enough holds the DQN at its own level (`planner/heads.py`)."""
+    imitation_plays: bool = True
+    """--select-imitation: the third head plays the training episodes its scores win, beyond its
+    exploration share; --no-imitation-plays: only that share (about one episode in eight), so the
+    Q-values learn from the other heads' episodes as without it, and its scores choose it for
+    evaluation alone."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the

@@ -42,8 +42,9 @@ HEADS = ("taught", "critic", "imitation")  # the names of the heads, in `Learner
 
 class HeadSelector:
     def __init__(self, num_envs: int, seed: int, window: int = 100, min_share: float = 0.2,
-                 min_episodes: int = 20, aligned: bool = False, heads: int = 2):
+                 min_episodes: int = 20, aligned: bool = False, heads: int = 2, playing: int | None = None):
         self.window, self.min_share, self.min_episodes = window, min_share, min_episodes
+        self.playing = heads if playing is None else playing  # the first `playing` heads may play beyond exploring
         self.aligned, self.names = aligned, HEADS[:heads]
         self.rng = np.random.default_rng([seed, 4])
         self.results = [deque(maxlen=window) for _ in self.names]
@@ -53,8 +54,9 @@ class HeadSelector:
         for i in range(num_envs):
             self._start(i)
 
-    def best(self) -> int:
-        results = self._windows()
+    def best(self, among: int | None = None) -> int:
+        """The head whose window scored best, of all (evaluation) or of the first ``among``."""
+        results = self._windows()[:among]
         if min(len(r) for r in results) < self.min_episodes:
             return 0
         return int(np.argmax([np.mean(r) for r in results]))  # the first of equals: taught first
@@ -67,7 +69,7 @@ class HeadSelector:
 
     def _start(self, i: int) -> None:
         explore = self.rng.random() < 2 * self.min_share
-        self.head[i] = self.rng.integers(len(self.names)) if explore else self.best()
+        self.head[i] = self.rng.integers(len(self.names)) if explore else self.best(self.playing)
         self.played[self.head[i]] += 1
 
     def episode_ended(self, i: int, score: float) -> None:

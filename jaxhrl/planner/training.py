@@ -196,7 +196,7 @@ def _compile_batch_sizes(runner, heads, mask_absent) -> None:
 def head_selector(cfg: PlannerTrainConfig) -> HeadSelector:
     """The head selector of the --advice modes that select (`heads`), as the run configures it."""
     return HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select",
-                        heads=3 if cfg.select_imitation else 2)
+                        heads=3 if cfg.select_imitation else 2, playing=None if cfg.imitation_plays else 2)
 
 
 def _greedy(runner, idx, learner, selector, mask_absent):

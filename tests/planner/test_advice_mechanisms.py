@@ -114,6 +114,20 @@ def test_a_third_head_plays_when_its_episodes_score_best_and_each_keeps_its_shar
     assert "select/imitation_share" not in two.pop_stats()
 
 
+def test_a_third_head_kept_from_playing_gets_its_exploration_share_and_is_still_chosen_to_evaluate():
+    selector = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=True, heads=3,
+                            playing=2)
+    scores = (0.5, 0.6, 0.9)  # taught, critic, imitation
+    for _ in range(400):
+        for env in range(4):
+            selector.episode_ended(env, scores[selector.head[env]])
+    stats = selector.pop_stats()
+    assert selector.best() == 2 and stats["select/eval_head"] == 2.0  # evaluation: the best of all three
+    assert selector.best(2) == 1  # training: the better of the two that play
+    # the critic plays 60 % of the time plus its third of the uniform 40 %; the imitation head its third only
+    assert 0.1 < stats["select/imitation_share"] < 0.17 and 0.65 < stats["select/critic_share"] < 0.8
+
+
 def test_aligned_windows_judge_both_heads_by_the_same_stretch_of_training():
     def play(selector, phases):
         for episodes, score in phases:  # score(head) of every episode in the phase
