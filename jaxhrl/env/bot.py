@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import itertools
 import signal
 
 import numpy as np
@@ -78,38 +79,96 @@ class FastBabyAIBot(BabyAIBot):
             seen = _visible(transparent) & inside
         self.vis_mask[xs[seen], ys[seen]] = True
 
+    def replan(self, action_taken=None):
+        self._searches = {}  # the grid holds still until the env steps, after this call
+        return super().replan(action_taken)
+
     def _breadth_first_search(self, initial_states, accept_fn, ignore_blockers):
+        """minigrid's search, the same cells tried in the same order with the same parents
+        (`_Search`), each search kept until the next `replan`: a replan runs several with the
+        same start and other goals (six on a GoToImpUnlock decision, of two or three starts), and
+        the cells a search visits do not depend on its goal."""
         self.bfs_counter += 1
-        queue = [(state, None) for state in initial_states]
-        grid = self.mission.unwrapped.grid
-        previous_pos = dict()
-        head = 0
-        while head < len(queue):
-            state, prev_pos = queue[head]
-            head += 1
-            i, j, di, dj = state
-            if (i, j) in previous_pos:
-                continue
-            self.bfs_step_counter += 1
-            cell = grid.get(i, j)
-            previous_pos[(i, j)] = prev_pos
-            if accept_fn((i, j), cell):
-                path, pos = [], (i, j)
+        key = (tuple(tuple(state) for state in initial_states), ignore_blockers, self.vis_mask.tobytes())
+        searches = getattr(self, "_searches", None)
+        search = None if searches is None else searches.get(key)
+        if search is None:
+            search = _Search(self.mission.unwrapped.grid, self.vis_mask, key[0], ignore_blockers, self.doors_passable)
+            if searches is not None:
+                searches[key] = search
+        path, finish, previous_pos = search.find(accept_fn)
+        self.bfs_step_counter += len(previous_pos)
+        return path, finish, previous_pos
+
+
+class _Search:
+    """One breadth-first search of minigrid's bot, run only as far as its queries need and resumed
+    by the next: the order in which it reaches cells depends on the start, the grid and the seen
+    cells, not on the goal (`accept_fn` only decides where it stops), so a query tries the cells
+    already reached in their order, then goes on. States are (x, y, heading); the cells a heading
+    leads to without turning are queued first, as in minigrid. A cell is queued only the first
+    time it is reached (minigrid queues it from every neighbour and skips the later copies when
+    they come out; in a FIFO queue the first copy comes out first), and a reached cell's
+    neighbours are queued only when the queue runs dry, which keeps minigrid's order: they go to
+    its tail either way."""
+
+    def __init__(self, grid, vis_mask, initial_states, ignore_blockers: bool, doors_passable: bool):
+        self.grid, self.cells, self.seen = grid, grid.grid, vis_mask.tolist()
+        self.ignore_blockers, self.doors_passable = ignore_blockers, doors_passable
+        self.queue, self.queued, self.head = [], set(), 0
+        self.reached, self.parents, self.expanded = [], {}, 0  # reached: (cell, its heading, its contents)
+        for state in initial_states:
+            self._queue(state, None)
+
+    def find(self, accept_fn):
+        """minigrid's (path from the found cell back to the start, found cell, parents of the
+        cells tried), or (None, None, parents of every cell reached) if none is accepted."""
+        k = 0
+        while k < len(self.reached) or self._reach_next():
+            pos, _, cell = self.reached[k]
+            if accept_fn(pos, cell):
+                path = []
                 while pos:
                     path.append(pos)
-                    pos = previous_pos[pos]
-                return path, (i, j), previous_pos
-            if not self.vis_mask[i, j]:  # not observed: not expanded
-                continue
-            if cell:
-                if cell.type == "wall" or (cell.type == "door" and not cell.is_open
-                                           and (cell.is_locked or not self.doors_passable)):
-                    continue
-                if cell.type != "door" and not ignore_blockers:
-                    continue
-            for k, l in [(di, dj), (dj, di), (-dj, -di), (-di, -dj)]:  # straight ahead first
-                queue.append(((i + k, j + l, k, l), (i, j)))
-        return None, None, previous_pos
+                    pos = self.parents[pos]
+                return path, self.reached[k][0], dict(itertools.islice(self.parents.items(), k + 1))
+            k += 1
+        return None, None, dict(self.parents)
+
+    def _queue(self, state, parent) -> None:
+        if (state[0], state[1]) not in self.queued:
+            self.queued.add((state[0], state[1]))
+            self.queue.append((state, parent))
+
+    def _reach_next(self) -> bool:
+        while self.head == len(self.queue):
+            if self.expanded == len(self.reached):
+                return False
+            self._expand(*self.reached[self.expanded])
+            self.expanded += 1
+        (i, j, di, dj), parent = self.queue[self.head]
+        self.head += 1
+        inside = 0 <= i < self.grid.width and 0 <= j < self.grid.height
+        cell = self.cells[j * self.grid.width + i] if inside else self.grid.get(i, j)  # get raises, as minigrid's
+        self.parents[(i, j)] = parent
+        self.reached.append(((i, j), (di, dj), cell))
+        return True
+
+    def _expand(self, pos, heading, cell) -> None:
+        (i, j), (di, dj) = pos, heading
+        if not self.seen[i][j]:  # not observed: not expanded
+            return
+        if cell:
+            if cell.type == "wall" or (cell.type == "door" and not cell.is_open
+                                       and (cell.is_locked or not self.doors_passable)):
+                return
+            if cell.type != "door" and not self.ignore_blockers:
+                return
+        queued, queue = self.queued, self.queue
+        for k, l in ((di, dj), (dj, di), (-dj, -di), (-di, -dj)):  # straight ahead first
+            if (i + k, j + l) not in queued:  # `_queue`, inlined: this loop is most of a bot's time
+                queued.add((i + k, j + l))
+                queue.append(((i + k, j + l, k, l), pos))
 
 
 @functools.lru_cache(maxsize=None)
