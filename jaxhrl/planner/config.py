@@ -103,10 +103,12 @@ class PlannerTrainConfig:
     it where they show it wrong (no lock-in on a teacher wrong the same way in every state).
     tiebreak-select (the default): the networks of tiebreak, and each episode played either by
     the tiebreak rule or by the Q-values' own greedy choice, whichever's recent episodes earned
-    the higher return (each at least a fifth of the episodes), evaluation too (as with select):
-    a teacher whose tie-breaking costs return stops being heard, and the Q-values explore the
-    states whose ties a teacher would otherwise decide (`planner/heads.py`; results and limits
-    in docs/results.md)."""
+    the higher return (each at least a fifth of the episodes): a teacher whose tie-breaking costs
+    return stops being heard, and the Q-values explore the states whose ties a teacher would
+    otherwise decide. A third head, the prior's own choice, plays its share of the episodes too,
+    and evaluation uses whichever of the three earned most, so a right teacher as learnt can be
+    the planner without steering what the Q-values learn from (--select-imitation,
+    --imitation-plays; `planner/heads.py`; results and limits in docs/results.md)."""
     prior_weight: float = 0.5
     """--advice prior, prior-select: the Q-value the prior adds to a choice it is sure the teacher makes
     (returns are at most 1)."""
@@ -119,16 +121,16 @@ class PlannerTrainConfig:
     prior's choice is taken where its Q-value is at least (1 - delta) times the best (where the
     best is not positive, only on an exact tie), so the teacher decides no tie among choices the
     DQN rates all near 0 (`prior.allowed_gap`)."""
-    select_imitation: bool = False
-    """--advice tiebreak-select: a third head competes with the two rules, the prior's own choice
-    (the teacher as the prior has learnt it), chosen for an episode by the same scores: a right
-    teacher then plays wherever its episodes earn the most, not only at the Q-values' near ties;
-    a wrong one that earns enough holds the DQN at its own level (`planner/heads.py`)."""
-    imitation_plays: bool = True
-    """--select-imitation: the third head plays the training episodes its scores win, beyond its
-    exploration share; --no-imitation-plays: only that share (about one episode in eight), so the
-    Q-values learn from the other heads' episodes as without it, and its scores choose it for
-    evaluation alone."""
+    select_imitation: bool = True
+    """--advice tiebreak-select (no other mode has it): a third head beside the two rules, the
+    prior's own choice (the teacher as the prior has learnt it), judged by the same scores; the
+    one that evaluation uses where its episodes earned the most (`planner/heads.py`)."""
+    imitation_plays: bool = False
+    """--select-imitation: the third head plays only its exploration share of the training
+    episodes (about one in eight), so the Q-values learn from the two rules' episodes whatever
+    the teacher; --imitation-plays: also those its scores win, so a right teacher plays wherever
+    it earns the most (a fast start), and a wrong one that earns enough holds the Q-values at its
+    own level (docs/results.md)."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the
@@ -161,6 +163,8 @@ class PlannerTrainConfig:
         # tiebreak, the default before tiebreak-select, likewise, so old commands mean the same.
         if self.teacher == "none" and self.advice in TIEBREAK_ADVICE:
             object.__setattr__(self, "advice", "direct")
+        if self.advice != "tiebreak-select":  # the third head is tiebreak-select's: nothing to add it to
+            object.__setattr__(self, "select_imitation", False)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,12 +20,15 @@ each head's own last ``window``. Otherwise the head that plays less is judged by
 episodes, from when the Q-values were worse (and at the start by the first episodes, which all
 go to the taught head), and a head once behind rarely gets back.
 
-With ``--select-imitation`` (tiebreak-select) a third head competes: the prior's own choice,
-the teacher as the prior has learnt it. A right teacher then plays itself wherever its episodes
-earn the most (the tiebreak rule follows it only at near ties, so a right teacher's lead ends
-where the Q-values, still wrong, are sure); a wrong one plays until the Q-values' returns pass
-its own, which they learn from fewer episodes (the mission teacher holds the DQN at its level,
-docs/results.md), so it is not the default.
+With tiebreak-select a third head is judged too (``--select-imitation``, the default): the
+prior's own choice, the teacher as the prior has learnt it. By default it plays only its
+exploration share of the episodes (``playing``: the heads that may play beyond it), so the
+Q-values learn from the two rules' episodes whatever the teacher, and evaluation takes it where
+its episodes earned the most: a right teacher as learnt is then the planner, a wrong one is not.
+With ``--imitation-plays`` it also plays the episodes its scores win: a right teacher then acts
+beyond the Q-values' near ties in training too (a faster start), but a wrong one that earns
+more than the Q-values do at first plays most episodes, and the Q-values, learning from them,
+stay at its level (the mission teacher, docs/results.md).
 
 The selector draws from a generator of its own, so choosing heads does not change the loop's
 other random draws; its windows and generator are saved with the run.

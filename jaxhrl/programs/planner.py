@@ -57,9 +57,6 @@ def validate(cfg):
     if not fixed and cfg.advice != "direct" and cfg.teacher == "none":
         raise cli.UsageError(f"--advice {cfg.advice} needs a teacher (--teacher llm, bot or mission): it decides "
                              "where labels count")
-    if not fixed and cfg.select_imitation and cfg.advice != "tiebreak-select":
-        raise cli.UsageError("--select-imitation needs --advice tiebreak-select and a teacher: it adds a head to its "
-                             "selector")
     if not fixed and cfg.dqn.warmup > cfg.dqn.buffer_size:
         raise cli.UsageError(f"--dqn.warmup {cfg.dqn.warmup} exceeds --dqn.buffer-size {cfg.dqn.buffer_size}: "
                              "no gradient step would ever run")

@@ -86,6 +86,13 @@ def test_a_run_saved_before_the_new_options_loads_as_it_ran(tmp_path):
     assert old.tiebreak_budget == 0.0 and not old.dqn.clip_each_network  # one norm over both networks, as then
     assert not old.tiebreak_relative  # delta an amount of Q-value
     assert old.dqn.lr == PlannerTrainConfig().dqn.lr  # every other key as saved
+    data.update(advice="tiebreak-select")  # tiebreak-select as it ran before its third head
+    del data["select_imitation"], data["imitation_plays"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert not run_config.load(PlannerTrainConfig, tmp_path).select_imitation
+    data.update(select_imitation=True)  # the third head as it ran before it could be kept from playing
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert run_config.load(PlannerTrainConfig, tmp_path).imitation_plays
 
 
 def test_a_teacher_is_heard_by_tiebreak_select_by_default_and_no_teacher_means_pure_dqn():
@@ -94,6 +101,8 @@ def test_a_teacher_is_heard_by_tiebreak_select_by_default_and_no_teacher_means_p
     from jaxhrl.planner.config import PlannerTrainConfig
 
     assert PlannerTrainConfig().advice == "tiebreak-select"
+    assert PlannerTrainConfig().select_imitation and not PlannerTrainConfig().imitation_plays
+    assert not PlannerTrainConfig(teacher="mission", advice="tiebreak").select_imitation  # no selector to join
     assert PlannerTrainConfig(teacher="none", advice="tiebreak").advice == "direct"  # the default before
     assert PlannerTrainConfig(teacher="none").advice == "direct"  # no prior: the Q-values alone act
     assert dataclasses.replace(PlannerTrainConfig(), teacher="none").advice == "direct"

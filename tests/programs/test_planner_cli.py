@@ -64,14 +64,14 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
 @pytest.mark.parametrize("advice,logged", [("prior", ["loss/prior_accuracy"]), ("prior-select", ["select/eval_head"]),
                                            ("select", ["select/eval_head"]),
                                            # tiebreak-select is the default, which the runs above use;
-                                           # here with its third head
+                                           # here with its third head playing what it wins
                                            ("tiebreak-select", ["select/imitation_share"]),
                                            ("tiebreak", ["loss/prior_near", "loss/prior_near_q_best",
                                                          "tiebreak/followed"])])
 def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
     run_dir = tmp_path / "run"
     extra = {"tiebreak": ["--tiebreak-budget", "0.05", "--tiebreak-relative"],  # options tried once each
-             "tiebreak-select": ["--select-imitation"]}.get(advice, [])
+             "tiebreak-select": ["--imitation-plays"]}.get(advice, [])
     out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
               "--run-dir", str(run_dir), *extra)
     assert out.returncode == 0, out.stderr
@@ -117,7 +117,6 @@ BAD = [
     (["--llm.backend", "openai"], "base-url"),
     (["--llm.model-path", "/nonexistent.gguf"], "model-path"),
     (["--teacher", "none", "--advice", "q-filter"], "needs a teacher"),
-    (["--teacher", "mission", "--advice", "tiebreak", "--select-imitation"], "needs --advice tiebreak-select"),
     (["--teacher", "mission", "--advice", "trust"], "trust"),
     (["--teacher", "mission", "--advice", "q-filter", "--filter-delta", "-0.1"], "filter"),
 ]
