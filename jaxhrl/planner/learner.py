@@ -55,6 +55,10 @@ class Learner:
             self.greedy_values = self.q_values  # tiebreak-select's other head: the Q-values alone
             self.delta = cfg.filter_delta  # the loop anneals it (`teaching.tiebreak_delta`)
             self.q_values = tiebreak_rule(self.net, cfg, lambda: self.delta)
+        # tiebreak-select's heads' training choices in one pass (a budget keeps state per episode: not with one)
+        self.head_choices = None
+        if cfg.advice == "tiebreak-select" and cfg.tiebreak_budget <= 0:
+            self.head_choices = prior.make_head_choices(self.net, lambda: self.delta, cfg.tiebreak_relative)
         self.critic = None
         if cfg.advice in ("q-filter", "select"):
             self.critic = qfilter.flat_start(dqn.init_dqn_state(self.net, cfg.dqn, shape, jax.random.key(cfg.seed + 3)))

@@ -134,14 +134,38 @@ def make_tiebreak_values(net: PriorQNet, delta, relative: bool = False):
     @jax.jit
     def values_at(params, grid, tokens, mask, valid, delta):
         q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
-        q = masked(q, valid)
-        teacher, near = teacher_near_best(q, logits, valid, delta, relative)
-        chosen = near[:, None] & (jnp.arange(q.shape[-1]) == teacher[:, None]) & (delta > 0)
-        return jnp.where(chosen, q.max(-1, keepdims=True) + 1.0, q)
+        return _tiebreak(masked(q, valid), logits, valid, delta, relative)
 
     current = delta if callable(delta) else (lambda: delta)
     return lambda params, grid, tokens, mask, valid: values_at(params, grid, tokens, mask, valid,
                                                                np.float32(current()))
+
+
+def _tiebreak(q, logits, valid, delta, relative: bool):
+    """The tiebreak rule's values from the masked Q-values and the prior's logits."""
+    teacher, near = teacher_near_best(q, logits, valid, delta, relative)
+    chosen = near[:, None] & (jnp.arange(q.shape[-1]) == teacher[:, None]) & (delta > 0)
+    return jnp.where(chosen, q.max(-1, keepdims=True) + 1.0, q)
+
+
+def make_head_choices(net: PriorQNet, delta, relative: bool = False):
+    """``choices(params, grid, tokens, mask, valid) -> [3, B]``, one jitted call: each state's
+    choice by tiebreak-select's three heads (`heads.HEADS`: the tiebreak rule, the Q-values'
+    own greedy choice, the prior's own choice), the same as `make_tiebreak_values`',
+    `dqn.make_q_values`' and `make_imitation_values`' argmaxes (a state's values do not depend on
+    the other rows of its batch, `evaluation.decision_rows`), from one pass of the two networks
+    instead of one per head. ``delta`` as for `make_tiebreak_values`."""
+
+    @jax.jit
+    def choices_at(params, grid, tokens, mask, valid, delta):
+        q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
+        q = masked(q, valid)
+        return jnp.stack([_tiebreak(q, logits, valid, delta, relative).argmax(-1), q.argmax(-1),
+                          masked(logits, valid).argmax(-1)])
+
+    current = delta if callable(delta) else (lambda: delta)
+    return lambda params, grid, tokens, mask, valid: choices_at(params, grid, tokens, mask, valid,
+                                                                np.float32(current()))
 
 
 def prior_choice(logits, valid):

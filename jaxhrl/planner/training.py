@@ -85,7 +85,7 @@ def train(cfg: PlannerTrainConfig) -> dict:
     # parameters that are exactly one frame behind the transitions (DQN is off-policy anyway).
     worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="dqn-update")
     work, credit = [], 0.0
-    _compile_batch_sizes(runner, learner.heads(), cfg.mask_absent)
+    _compile_batch_sizes(runner, learner.heads(), cfg.mask_absent, learner.head_choices, learner.state.params)
     try:
         while frames < cfg.frames:
             eps = dqn.epsilon(cfg.dqn, frames, cfg.frames)
@@ -173,8 +173,9 @@ def train(cfg: PlannerTrainConfig) -> dict:
     return last or run.last_line()  # nothing done: a resumed, finished run reports its last line
 
 
-def _compile_batch_sizes(runner, heads, mask_absent) -> None:
-    """Compile the skills' forward pass and each acting head's Q function for every batch size the loop will use
+def _compile_batch_sizes(runner, heads, mask_absent, head_choices=None, choices_params=None) -> None:
+    """Compile the skills' forward pass, each acting head's Q function and the heads' choices in
+    one pass (`Learner.head_choices`, with ``choices_params``) for every batch size the loop will use
     before it starts (one env group or decision batch of each padded size), so that no compile
     lands inside a log interval's timing. Nothing is stepped and no random state is used."""
     n = runner.vec.num_envs
@@ -191,6 +192,8 @@ def _compile_batch_sizes(runner, heads, mask_absent) -> None:
                 values.compile(params, *decision_inputs(runner, mask_absent, decision_rows(np.arange(size))))
             else:
                 greedy_choices(runner, values, params, mask_absent, np.arange(size))
+    for size in sizes if head_choices is not None else ():  # the heads' training choices in one pass
+        head_choices(choices_params, *decision_inputs(runner, mask_absent, decision_rows(np.arange(size))))
 
 
 def head_selector(cfg: PlannerTrainConfig) -> HeadSelector:
@@ -205,6 +208,10 @@ def _greedy(runner, idx, learner, selector, mask_absent):
     heads = learner.heads()
     if selector is None:
         return greedy_choices(runner, *heads[0], mask_absent, idx)
+    if learner.head_choices is not None:  # every head's choice from one pass, each env's taken
+        grid, tokens, mask, valid = decision_inputs(runner, mask_absent, decision_rows(idx))
+        choices = np.asarray(learner.head_choices(learner.state.params, grid, tokens, mask, valid))
+        return choices[selector.head[idx], np.arange(len(idx))], valid[:len(idx)]
     choices = np.zeros(len(idx), np.int64)
     valid = np.zeros((len(idx), grammar.NUM_CHOICES), bool)
     for head, (values, params) in enumerate(heads):

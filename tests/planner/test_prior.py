@@ -203,6 +203,23 @@ def test_tiebreak_select_plays_the_tiebreak_rule_or_the_same_q_values_greedy_cho
     np.testing.assert_array_equal(np.asarray(rule(params, *inputs)).argmax(-1), teacher)  # flat start: all tie
 
 
+@pytest.mark.parametrize("delta", [0.0, 0.05, 100.0])
+def test_the_heads_choices_in_one_pass_are_each_heads_own(delta):
+    learner = Learner(PlannerTrainConfig(teacher="mission", env="BabyAI-GoToObj-v0", net=TINY))
+    leaves, tree = jax.tree.flatten(learner.state.params)  # off the flat start, so that the heads differ
+    keys = jax.random.split(jax.random.key(5), len(leaves))
+    params = jax.tree.unflatten(tree, [x + 0.3 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)])
+    learner.delta = delta
+    batch = _batch(np.random.default_rng(6), size=(16, 8))
+    inputs = (batch.grid, batch.tokens, batch.mask, batch.valid)
+    together = np.asarray(learner.head_choices(params, *inputs))
+    apart = [np.asarray(values(params, *inputs)).argmax(-1) for values, _ in learner.heads()]
+    np.testing.assert_array_equal(together, np.stack(apart))
+    assert (together[1] != together[2]).any()  # the Q-values and the prior disagree somewhere
+    if delta in (0.0, 100.0):  # the tiebreak rule: the greedy choice at 0, the prior's everywhere at 100
+        np.testing.assert_array_equal(together[0], together[1 if delta == 0 else 2])
+
+
 def test_the_labels_leave_the_q_values_steps_unchanged_when_each_network_is_clipped_on_its_own():
     net = prior.PriorQNet(TINY, 0.0)
     batch = _batch(np.random.default_rng(5))
