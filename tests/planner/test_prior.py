@@ -190,17 +190,18 @@ def test_an_annealed_tiebreak_stops_asking_the_teacher_when_its_delta_reaches_ze
     assert tiebreak_delta(always, 10**6) == always.filter_delta and teacher_heard(always, 10**6)
 
 
-def test_tiebreak_select_plays_the_tiebreak_rule_or_the_same_q_values_greedy_choice():
+def test_tiebreak_select_plays_the_tiebreak_rule_the_same_q_values_greedy_choice_or_the_priors():
     learner = Learner(PlannerTrainConfig(teacher="mission", advice="tiebreak-select", env="BabyAI-GoToObj-v0",
                                          net=TINY))
-    (rule, params), (greedy, same) = learner.heads()
-    assert params is same  # one network: the heads differ in how they read it
+    (rule, params), (greedy, same), (imitation, also) = learner.heads()  # the third: --select-imitation's
+    assert params is same is also  # one network: the heads differ in how they read it
     batch = _batch(np.random.default_rng(4), size=(8, 8))
     inputs = (batch.grid, batch.tokens, batch.mask, batch.valid)
     q = np.asarray(learner.net.apply(params, *inputs[:3]))
     teacher = np.asarray(learner.net.apply(params, *inputs[:3], method=prior.PriorQNet.prior_logits)).argmax(-1)
     np.testing.assert_array_equal(np.asarray(greedy(params, *inputs)).argmax(-1), q.argmax(-1))
     np.testing.assert_array_equal(np.asarray(rule(params, *inputs)).argmax(-1), teacher)  # flat start: all tie
+    np.testing.assert_array_equal(np.asarray(imitation(params, *inputs)).argmax(-1), teacher)
 
 
 @pytest.mark.parametrize("delta", [0.0, 0.05, 100.0])
