@@ -117,8 +117,7 @@ class _Search:
         self.ignore_blockers, self.doors_passable = ignore_blockers, doors_passable
         self.queue, self.queued, self.head = [], set(), 0
         self.reached, self.parents, self.expanded = [], {}, 0  # reached: (cell, its heading, its contents)
-        for state in initial_states:
-            self._queue(state, None)
+        self._queue(initial_states, None)
 
     def find(self, accept_fn):
         """minigrid's (path from the found cell back to the start, found cell, parents of the
@@ -135,10 +134,13 @@ class _Search:
             k += 1
         return None, None, dict(self.parents)
 
-    def _queue(self, state, parent) -> None:
-        if (state[0], state[1]) not in self.queued:
-            self.queued.add((state[0], state[1]))
-            self.queue.append((state, parent))
+    def _queue(self, states, parent) -> None:
+        """Queue the (x, y, heading) ``states`` whose cells were never queued, reached from ``parent``."""
+        queued, queue = self.queued, self.queue
+        for state in states:
+            if (state[0], state[1]) not in queued:
+                queued.add((state[0], state[1]))
+                queue.append((state, parent))
 
     def _reach_next(self) -> bool:
         while self.head == len(self.queue):
@@ -164,11 +166,8 @@ class _Search:
                 return
             if cell.type != "door" and not self.ignore_blockers:
                 return
-        queued, queue = self.queued, self.queue
-        for k, l in ((di, dj), (dj, di), (-dj, -di), (-di, -dj)):  # straight ahead first
-            if (i + k, j + l) not in queued:  # `_queue`, inlined: this loop is most of a bot's time
-                queued.add((i + k, j + l))
-                queue.append(((i + k, j + l, k, l), pos))
+        self._queue([(i + k, j + l, k, l) for k, l in ((di, dj), (dj, di), (-dj, -di), (-di, -dj))],  # straight first
+                    pos)
 
 
 @functools.lru_cache(maxsize=None)

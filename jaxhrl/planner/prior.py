@@ -136,9 +136,14 @@ def make_tiebreak_values(net: PriorQNet, delta, relative: bool = False):
         q, logits = net.apply(params, grid, tokens, mask, method=PriorQNet.q_and_prior_logits)
         return _tiebreak(masked(q, valid), logits, valid, delta, relative)
 
+    return _at_current_delta(values_at, delta)
+
+
+def _at_current_delta(fn, delta):
+    """``fn(params, grid, tokens, mask, valid, delta)`` called with ``delta``'s current value
+    (a number, or a function of no arguments that gives it)."""
     current = delta if callable(delta) else (lambda: delta)
-    return lambda params, grid, tokens, mask, valid: values_at(params, grid, tokens, mask, valid,
-                                                               np.float32(current()))
+    return lambda params, grid, tokens, mask, valid: fn(params, grid, tokens, mask, valid, np.float32(current()))
 
 
 def _tiebreak(q, logits, valid, delta, relative: bool):
@@ -163,9 +168,7 @@ def make_head_choices(net: PriorQNet, delta, relative: bool = False):
         return jnp.stack([_tiebreak(q, logits, valid, delta, relative).argmax(-1), q.argmax(-1),
                           masked(logits, valid).argmax(-1)])
 
-    current = delta if callable(delta) else (lambda: delta)
-    return lambda params, grid, tokens, mask, valid: choices_at(params, grid, tokens, mask, valid,
-                                                                np.float32(current()))
+    return _at_current_delta(choices_at, delta)
 
 
 def prior_choice(logits, valid):
