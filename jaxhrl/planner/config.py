@@ -131,6 +131,11 @@ class PlannerTrainConfig:
     the teacher; --imitation-plays: also those its scores win, so a right teacher plays wherever
     it earns the most (a fast start), and a wrong one that earns enough holds the Q-values at its
     own level (docs/results.md)."""
+    probe_envs: int = 0
+    """--advice select, prior-select, tiebreak-select: this many of the envs play greedily, no
+    epsilon, the heads taking their episodes in turn, and evaluation uses the head whose such
+    episodes scored best (`planner/heads.py`); 0: the head whose training episodes did. Early on
+    most training decisions are random, so those scores hardly tell the heads apart."""
     tiebreak_budget: float = 0.0
     """--advice tiebreak: the most Q-value the prior's choices may give up over one episode,
     summed over its decisions (each still within --filter-delta of the best); once spent the

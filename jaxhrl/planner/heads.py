@@ -30,6 +30,13 @@ beyond the Q-values' near ties in training too (a faster start), but a wrong one
 more than the Q-values do at first plays most episodes, and the Q-values, learning from them,
 stay at its level (the mission teacher, docs/results.md).
 
+With ``probes`` (``--probe-envs``) the first that many envs play greedily, with no epsilon,
+each episode by the next head in turn, and evaluation takes the head whose last ``probe_window``
+such episodes scored best, once each has ``min_probes``; their scores stay out of the training
+comparison. Training episodes are mostly exploration early on (epsilon is 0.81 at 50k frames of
+a 1e6-frame run), so their scores barely tell the heads apart where evaluation, which plays
+greedily, would: the probes score each head as evaluation plays it.
+
 The selector draws from a generator of its own, so choosing heads does not change the loop's
 other random draws; its windows and generator are saved with the run.
 """
@@ -45,8 +52,13 @@ HEADS = ("taught", "critic", "imitation")  # the names of the heads, in `Learner
 
 class HeadSelector:
     def __init__(self, num_envs: int, seed: int, window: int = 100, min_share: float = 0.2,
-                 min_episodes: int = 20, aligned: bool = False, heads: int = 2, playing: int | None = None):
+                 min_episodes: int = 20, aligned: bool = False, heads: int = 2, playing: int | None = None,
+                 probes: int = 0, min_probes: int = 5, probe_window: int = 30):
         self.window, self.min_share, self.min_episodes = window, min_share, min_episodes
+        self.probes, self.min_probes = probes, min_probes
+        # Fewer than the training windows: two probe envs of 16 play about one episode in eight.
+        self.probe_results = [deque(maxlen=probe_window) for _ in range(heads)]
+        self.probe_turn = 0  # the head of the next probe episode
         self.playing = heads if playing is None else playing  # the first `playing` heads may play beyond exploring
         self.aligned, self.names = aligned, HEADS[:heads]
         self.rng = np.random.default_rng([seed, 4])
@@ -58,7 +70,10 @@ class HeadSelector:
             self._start(i)
 
     def best(self, among: int | None = None) -> int:
-        """The head whose window scored best, of all (evaluation) or of the first ``among``."""
+        """The head whose window scored best, of all (evaluation) or of the first ``among``.
+        Evaluation (``among`` None) reads the probes' windows where every head has enough."""
+        if among is None and self.probes and min(map(len, self.probe_results)) >= self.min_probes:
+            return int(np.argmax([np.mean(r) for r in self.probe_results]))
         results = self._windows()[:among]
         if min(len(r) for r in results) < self.min_episodes:
             return 0
@@ -70,7 +85,13 @@ class HeadSelector:
             return self.results
         return [[score for head, score in self.recent if head == h] for h in range(len(self.names))]
 
+    def is_probe(self, i: int) -> bool:
+        return i < self.probes
+
     def _start(self, i: int) -> None:
+        if self.is_probe(i):
+            self.head[i], self.probe_turn = self.probe_turn, (self.probe_turn + 1) % len(self.names)
+            return
         explore = self.rng.random() < 2 * self.min_share
         self.head[i] = self.rng.integers(len(self.names)) if explore else self.best(self.playing)
         self.played[self.head[i]] += 1
@@ -78,6 +99,10 @@ class HeadSelector:
     def episode_ended(self, i: int, score: float) -> None:
         """Env ``i`` ended an episode with ``score`` (its success, or its return): count it for its
         head, and pick the head of its next one."""
+        if self.is_probe(i):
+            self.probe_results[self.head[i]].append(float(score))
+            self._start(i)
+            return
         self.results[self.head[i]].append(float(score))
         self.recent.append((int(self.head[i]), float(score)))
         self._start(i)
@@ -88,12 +113,15 @@ class HeadSelector:
         out["select/eval_head"] = float(self.best())
         for name, results in zip(self.names, self._windows()):
             out[f"select/{name}_success"] = float(np.mean(results)) if results else None
+        for name, results in zip(self.names, self.probe_results) if self.probes else ():
+            out[f"select/{name}_probe"] = float(np.mean(results)) if results else None
         self.played[:] = 0
         return out
 
     def state(self) -> dict:
         return {"rng": self.rng.bit_generator.state, "results": [list(r) for r in self.results],
-                "head": self.head.tolist(), "recent": [list(x) for x in self.recent]}
+                "head": self.head.tolist(), "recent": [list(x) for x in self.recent],
+                "probe_results": [list(r) for r in self.probe_results], "probe_turn": self.probe_turn}
 
     def restore(self, state: dict | None) -> None:
         if not state:
@@ -102,3 +130,6 @@ class HeadSelector:
         self.results = [deque(r, maxlen=self.window) for r in state["results"]]
         self.head = np.array(state["head"], np.int64)
         self.recent = deque((tuple(x) for x in state.get("recent", ())), maxlen=self.recent.maxlen)
+        saved = state.get("probe_results") or [[] for _ in self.names]
+        self.probe_results = [deque(r, maxlen=old.maxlen) for r, old in zip(saved, self.probe_results)]
+        self.probe_turn = int(state.get("probe_turn", 0))

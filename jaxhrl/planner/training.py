@@ -95,7 +95,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
             if len(idx):
                 with clock.part("planner_act"):
                     greedy = _greedy(runner, idx, learner, selector, cfg.mask_absent)
-                    choices = _choose(runner, idx, q_values, learner.state.params, eps, rng, cfg.mask_absent,
+                    explore = eps if selector is None else np.where(idx < selector.probes, 0.0, eps)
+                    choices = _choose(runner, idx, q_values, learner.state.params, explore, rng, cfg.mask_absent,
                                       advisor, greedy)
                 runner.set_choices(idx, choices)
                 with clock.part("teacher"):
@@ -199,7 +200,8 @@ def _compile_batch_sizes(runner, heads, mask_absent, head_choices=None, choices_
 def head_selector(cfg: PlannerTrainConfig) -> HeadSelector:
     """The head selector of the --advice modes that select (`heads`), as the run configures it."""
     return HeadSelector(cfg.num_envs, cfg.seed, aligned=cfg.advice == "tiebreak-select",
-                        heads=3 if cfg.select_imitation else 2, playing=None if cfg.imitation_plays else 2)
+                        heads=3 if cfg.select_imitation else 2, playing=None if cfg.imitation_plays else 2,
+                        probes=cfg.probe_envs)
 
 
 def _greedy(runner, idx, learner, selector, mask_absent):
@@ -222,7 +224,7 @@ def _greedy(runner, idx, learner, selector, mask_absent):
 
 
 def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None, greedy=None):
-    """Epsilon-greedy choices for the envs ``idx``; with an advisor, an exploratory choice is
+    """Epsilon-greedy choices for the envs ``idx`` (``eps``: one or one per env); with an advisor, an exploratory choice is
     its draw with probability ``advisor.share``, else uniform over the valid choices.
     ``greedy``: the envs' (greedy choices, valid choices), if already computed."""
     choices, valid = greedy_choices(runner, q_values, params, mask_absent, idx) if greedy is None else greedy

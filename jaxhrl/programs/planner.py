@@ -22,7 +22,7 @@ import sqlite3
 import sys
 
 from jaxhrl.env import envs, grammar
-from jaxhrl.planner.config import FixedPlannerConfig, PlannerTrainConfig
+from jaxhrl.planner.config import SELECT_ADVICE, FixedPlannerConfig, PlannerTrainConfig
 from jaxhrl.runs import cli
 from jaxhrl.teachers.base import BOT_LABEL_FILE
 from jaxhrl.teachers.cache import DB_NAME, ForeignLabels
@@ -57,6 +57,9 @@ def validate(cfg):
     if not fixed and cfg.advice != "direct" and cfg.teacher == "none":
         raise cli.UsageError(f"--advice {cfg.advice} needs a teacher (--teacher llm, bot or mission): it decides "
                              "where labels count")
+    if not fixed and cfg.probe_envs and (cfg.advice not in SELECT_ADVICE or not 0 < cfg.probe_envs < cfg.num_envs):
+        raise cli.UsageError(f"--probe-envs {cfg.probe_envs} needs --advice select, prior-select or tiebreak-select "
+                             f"and must be below --num-envs ({cfg.num_envs})")
     if not fixed and cfg.dqn.warmup > cfg.dqn.buffer_size:
         raise cli.UsageError(f"--dqn.warmup {cfg.dqn.warmup} exceeds --dqn.buffer-size {cfg.dqn.buffer_size}: "
                              "no gradient step would ever run")

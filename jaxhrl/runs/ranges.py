@@ -89,6 +89,7 @@ RANGES: dict[str, Range] = {
     "explore_advice": FRACTION,
     "filter_delta": FRACTION,
     "tiebreak_budget": NON_NEGATIVE,  # 0: no budget per episode
+    "probe_envs": NON_NEGATIVE,  # 0: no probe envs
     "audit_fraction": FRACTION,
     "prior_weight": POSITIVE,
     "PlannerThroughputArgs.frames": Range(32, None, True),  # two frames of its 16 envs

@@ -146,3 +146,32 @@ def test_aligned_windows_judge_both_heads_by_the_same_stretch_of_training():
     again = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=True)
     again.restore(aligned.state())
     assert again.best() == 0 and list(again.recent) == list(aligned.recent)
+
+
+def test_probe_envs_take_the_heads_in_turn_and_their_greedy_scores_alone_choose_the_evaluated_head():
+    selector = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=True, heads=3,
+                            playing=2, probes=1, min_probes=3, probe_window=10)
+    assert selector.is_probe(0) and not selector.is_probe(1)
+    training = (0.5, 0.45, 0.4)  # mostly exploration: the imitation head looks worst
+    greedy = (0.3, 0.4, 0.9)  # played greedily it is the best
+    heads_of_probes = []
+    for _ in range(200):
+        for env in range(4):
+            if env == 0:
+                heads_of_probes.append(int(selector.head[0]))
+            selector.episode_ended(env, (greedy if env == 0 else training)[selector.head[env]])
+        if len(heads_of_probes) == 6:
+            assert heads_of_probes == [0, 1, 2, 0, 1, 2]
+            assert selector.best() == 0  # two probe episodes a head: the training windows decide
+    stats = selector.pop_stats()
+    assert selector.best() == 2 and stats["select/eval_head"] == 2.0
+    assert selector.best(2) == 0  # training still plays by the training episodes' scores
+    assert [stats[f"select/{h}_success"] for h in ("taught", "critic", "imitation")] == pytest.approx(training)
+    assert [stats[f"select/{h}_probe"] for h in ("taught", "critic", "imitation")] == pytest.approx(greedy)
+    # 200 of the 800 episodes were probes, not counted in the training shares
+    assert 0.1 < stats["select/imitation_share"] < 0.17
+    again = HeadSelector(num_envs=4, seed=0, window=50, min_share=0.2, min_episodes=5, aligned=True, heads=3,
+                         playing=2, probes=1, min_probes=3, probe_window=10)
+    again.restore(selector.state())
+    assert again.best() == 2 and [list(r) for r in again.probe_results] == [list(r) for r in selector.probe_results]
+    assert again.probe_turn == selector.probe_turn and again.probe_results[0].maxlen == 10

@@ -71,13 +71,14 @@ def test_tiny_planner_run_writes_metrics_checkpoints_resumes_and_evaluates(tmp_p
 def test_each_way_of_hearing_the_teacher_trains_and_its_run_evaluates(tmp_path, advice, logged):
     run_dir = tmp_path / "run"
     extra = {"tiebreak": ["--tiebreak-budget", "0.05", "--tiebreak-relative"],  # options tried once each
-             "tiebreak-select": ["--imitation-plays"]}.get(advice, [])
+             "tiebreak-select": ["--imitation-plays", "--probe-envs", "1"]}.get(advice, [])
     out = run("planner.py", *TINY, "--teacher", "mission", "--advice", advice, "--frames", "512",
               "--run-dir", str(run_dir), *extra)
     assert out.returncode == 0, out.stderr
     line = lines_of(run_dir)[-1]
     taught_directly = advice in ("direct", "q-filter", "select")
     assert all(line[key] is not None for key in logged)
+    assert ("select/imitation_probe" in line) == (advice == "tiebreak-select")  # --probe-envs' scores
     assert line["planner/bonus_scale"] == (0.1 if taught_directly else 0.0)
     out = run("eval_planner.py", "--run-dir", str(run_dir), "--episodes", "2")
     assert out.returncode == 0, out.stderr
@@ -119,6 +120,8 @@ BAD = [
     (["--teacher", "none", "--advice", "q-filter"], "needs a teacher"),
     (["--teacher", "mission", "--advice", "trust"], "trust"),
     (["--teacher", "mission", "--advice", "q-filter", "--filter-delta", "-0.1"], "filter"),
+    (["--teacher", "mission", "--advice", "tiebreak", "--probe-envs", "2"], "probe-envs"),
+    (["--teacher", "mission", "--probe-envs", "16"], "probe-envs"),
 ]
 
 
