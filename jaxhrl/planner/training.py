@@ -224,8 +224,9 @@ def _greedy(runner, idx, learner, selector, mask_absent):
 
 
 def _choose(runner, idx, q_values, params, eps, rng, mask_absent, advisor=None, greedy=None):
-    """Epsilon-greedy choices for the envs ``idx`` (``eps``: one or one per env); with an advisor, an exploratory choice is
-    its draw with probability ``advisor.share``, else uniform over the valid choices.
+    """Epsilon-greedy choices for the envs ``idx`` (``eps``: one, or one per env); with an
+    advisor, an exploratory choice is its draw with probability ``advisor.share``, else uniform
+    over the valid choices.
     ``greedy``: the envs' (greedy choices, valid choices), if already computed."""
     choices, valid = greedy_choices(runner, q_values, params, mask_absent, idx) if greedy is None else greedy
     explored = np.flatnonzero(rng.random(len(idx)) < eps)

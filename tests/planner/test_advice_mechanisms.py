@@ -175,3 +175,12 @@ def test_probe_envs_take_the_heads_in_turn_and_their_greedy_scores_alone_choose_
     again.restore(selector.state())
     assert again.best() == 2 and [list(r) for r in again.probe_results] == [list(r) for r in selector.probe_results]
     assert again.probe_turn == selector.probe_turn and again.probe_results[0].maxlen == 10
+
+
+def test_an_env_given_no_epsilon_takes_its_greedy_choice_and_the_others_explore():
+    from jaxhrl.planner.training import _choose
+
+    greedy = np.full(64, 7), np.ones((64, 48), bool)
+    eps = np.where(np.arange(64) < 2, 0.0, 1.0)  # two probe envs, the rest exploring every decision
+    choices = _choose(None, np.arange(64), None, None, eps, np.random.default_rng(0), False, None, greedy)
+    assert (choices[:2] == 7).all() and (choices[2:] != 7).sum() > 50
