@@ -95,7 +95,8 @@ def train(cfg: PlannerTrainConfig) -> dict:
             if len(idx):
                 with clock.part("planner_act"):
                     greedy = _greedy(runner, idx, learner, selector, cfg.mask_absent)
-                    explore = eps if selector is None else np.where(idx < selector.probes, 0.0, eps)
+                    probing = selector is not None and selector.probes  # --probe-envs: those envs play greedily
+                    explore = np.where(idx < selector.probes, 0.0, eps) if probing else eps
                     choices = _choose(runner, idx, q_values, learner.state.params, explore, rng, cfg.mask_absent,
                                       advisor, greedy)
                 runner.set_choices(idx, choices)
